@@ -1,0 +1,1 @@
+"""Expert policies and demonstration collection for the four base environments."""

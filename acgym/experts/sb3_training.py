@@ -1,0 +1,195 @@
+"""Resumable SB3 training of the unconstrained MuJoCo experts (Hopper, HalfCheetah).
+
+Training takes hours on a 2-core CPU, so it checkpoints often and resumes exactly where it
+stopped: the model (``model.zip``, SB3's own format), the newest part of the replay buffer
+(``replay.npz``, plain arrays, no pickle), the evaluation history (``evaluations.csv``) and
+the best model so far (``best.zip``). Every file is written atomically (temporary file, then
+``os.replace``), so a run killed at any moment resumes from its last checkpoint.
+
+Example:
+    >>> train_expert("hopper", "checkpoints/hopper", total_steps=1_000_000)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from acgym.errors import ExpertError
+from acgym.io_utils import atomic_path
+
+#: Unconstrained base env (gymnasium id) and SB3 algorithm for each MuJoCo expert.
+MUJOCO_EXPERTS: dict[str, dict] = {
+    "hopper": {"env_id": "Hopper-v5", "algo": "SAC"},
+    "halfcheetah": {"env_id": "HalfCheetah-v5", "algo": "SAC"},
+}
+
+
+@dataclass
+class TrainConfig:
+    """Settings of one expert training run."""
+
+    env: str
+    """Expert name, a key of ``MUJOCO_EXPERTS``."""
+    total_steps: int = 1_000_000
+    """Environment steps to train for (across all resumes)."""
+    seed: int = 0
+    checkpoint_every: int = 10_000
+    """Environment steps between checkpoints."""
+    eval_every: int = 20_000
+    """Environment steps between deterministic evaluations (best model kept)."""
+    n_eval_episodes: int = 5
+    replay_keep: int = 100_000
+    """Newest transitions stored in the checkpoint so that a resume keeps its replay data."""
+    threads: int = 1
+    """Torch CPU threads; 1 is fastest for these small networks on this machine."""
+
+
+def _make_env(env_id: str, seed: int) -> gym.Env:
+    env = gym.wrappers.RecordEpisodeStatistics(gym.make(env_id))
+    env.reset(seed=seed)
+    return env
+
+
+def evaluate_policy_returns(model, env_id: str, n_episodes: int, seed: int) -> np.ndarray:
+    """Deterministic returns of ``model`` over ``n_episodes`` fresh episodes. Shape ``(n,)``."""
+    env = gym.make(env_id)
+    returns = []
+    for episode in range(n_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done, total = False, 0.0
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    env.close()
+    return np.asarray(returns)
+
+
+def _save_replay_tail(buffer, path: Path, keep: int) -> None:
+    size = buffer.buffer_size if buffer.full else buffer.pos
+    n = min(keep, size)
+    # indices of the newest n transitions, oldest first
+    idx = (np.arange(buffer.pos - n, buffer.pos)) % buffer.buffer_size
+    arrays = {
+        "observations": buffer.observations[idx, 0],
+        "next_observations": buffer.next_observations[idx, 0],
+        "actions": buffer.actions[idx, 0],
+        "rewards": buffer.rewards[idx, 0],
+        "dones": buffer.dones[idx, 0],
+        "timeouts": buffer.timeouts[idx, 0],
+    }
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+
+
+def _load_replay_tail(buffer, path: Path) -> int:
+    with np.load(path) as data:
+        n = min(len(data["actions"]), buffer.buffer_size)
+        for key in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+            getattr(buffer, key)[:n, 0] = data[key][-n:]
+    buffer.pos = n % buffer.buffer_size
+    buffer.full = n == buffer.buffer_size
+    return n
+
+
+def train_expert(config: TrainConfig, out_dir: str | os.PathLike, progress: bool = True):
+    """Train (or resume training) one expert; returns the final SB3 model.
+
+    Files in ``out_dir``: ``model.zip``, ``replay.npz``, ``best.zip``, ``evaluations.csv``,
+    ``state.json`` (config, steps done, best mean return), SB3's ``progress.csv`` and TensorBoard
+    events.
+    """
+    import torch
+    from stable_baselines3 import SAC, TD3
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import configure
+
+    if config.env not in MUJOCO_EXPERTS:
+        raise ExpertError(
+            f"unknown expert {config.env!r}; choose one of {sorted(MUJOCO_EXPERTS)}"
+        )
+    torch.set_num_threads(config.threads)
+    spec = MUJOCO_EXPERTS[config.env]
+    algo_cls = {"SAC": SAC, "TD3": TD3}[spec["algo"]]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    model_path, replay_path, state_path = out / "model.zip", out / "replay.npz", out / "state.json"
+    env = _make_env(spec["env_id"], config.seed)
+
+    state = {"best_mean_return": -np.inf, "wall_seconds": 0.0}
+    if model_path.exists():
+        model = algo_cls.load(model_path, env=env, device="cpu")
+        if replay_path.exists():
+            n = _load_replay_tail(model.replay_buffer, replay_path)
+            print(f"resumed at step {model.num_timesteps} with {n} replay transitions")
+        if state_path.exists():
+            state.update(json.loads(state_path.read_text())["state"])
+    else:
+        model = algo_cls("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0)
+    model.set_logger(configure(str(out), ["csv", "tensorboard"]))
+
+    def write_state():
+        payload = {"config": asdict(config), "state": state, "num_timesteps": model.num_timesteps}
+        with atomic_path(state_path) as tmp:
+            Path(tmp).write_text(json.dumps(payload, indent=2))
+
+    class CheckpointAndEval(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.t0 = time.time()
+
+        def _on_step(self) -> bool:
+            step = self.model.num_timesteps
+            if step % config.checkpoint_every == 0:
+                self._checkpoint()
+            if step % config.eval_every == 0:
+                returns = evaluate_policy_returns(
+                    self.model, spec["env_id"], config.n_eval_episodes, seed=10_000
+                )
+                new_file = not (out / "evaluations.csv").exists()
+                with open(out / "evaluations.csv", "a", newline="") as f:
+                    writer = csv.writer(f)
+                    if new_file:
+                        writer.writerow(["step", "mean_return", "std_return", "wall_seconds"])
+                    writer.writerow([step, returns.mean(), returns.std(), self._wall()])
+                self.logger.record("eval/mean_return", float(returns.mean()))
+                if returns.mean() > state["best_mean_return"]:
+                    state["best_mean_return"] = float(returns.mean())
+                    state["best_step"] = step
+                    with atomic_path(out / "best.zip", suffix=".zip") as tmp:
+                        self.model.save(tmp)
+                write_state()
+                if progress:
+                    print(f"[{config.env}] step {step}: eval {returns.mean():.0f} "
+                          f"+- {returns.std():.0f} (best {state['best_mean_return']:.0f})",
+                          flush=True)
+            return True
+
+        def _wall(self) -> float:
+            return state["wall_seconds"] + time.time() - self.t0
+
+        def _checkpoint(self):
+            with atomic_path(model_path, suffix=".zip") as tmp:
+                self.model.save(tmp)
+            _save_replay_tail(self.model.replay_buffer, replay_path, config.replay_keep)
+            state["wall_seconds"] = self._wall()
+            self.t0 = time.time()
+            write_state()
+
+    remaining = config.total_steps - model.num_timesteps
+    if remaining > 0:
+        model.learn(remaining, callback=CheckpointAndEval(), reset_num_timesteps=False,
+                    progress_bar=False)
+    env.close()
+    return model

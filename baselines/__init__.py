@@ -1,0 +1,1 @@
+"""baselines: SB3-compatible imitation learners."""

@@ -1,0 +1,1 @@
+"""surrogate: DTWIL surrogate-demonstration generation."""

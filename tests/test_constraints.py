@@ -1,0 +1,191 @@
+"""Constraint families: exact fast projection vs the reference QP, feasibility, properties."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from acgym.constraints import Box, L2Groups, MaxPower, Orthoplex, Polyhedral, from_dict
+from acgym.errors import InfeasibleConstraintError, InvalidActionError, InvalidConstraintError
+from acgym.tasks import TASKS
+
+N_PAIRS = 10_000
+OBS_SOURCES = {"ACIL/Maze2d-v0", "ACIL/Hopper-v0", "ACIL/HalfCheetah-v0"}
+
+
+def _pairs(spec, rollout_obs, n=N_PAIRS, seed=0):
+    """Observations from real rollouts and actions mostly far outside the set."""
+    rng = np.random.default_rng(seed)
+    constraint = spec.make_constraint()
+    if constraint.needs_obs:
+        obs = rollout_obs(spec.base_id)[:n]
+    else:
+        obs = None  # the set does not depend on the state (Box, L2 groups)
+    act_dim = constraint.act_dim
+    actions = rng.normal(0.0, 3.0, size=(n, act_dim))
+    actions[: n // 10] = rng.uniform(-1, 1, size=(n // 10, act_dim)) * 0.05  # some feasible
+    return constraint, obs, actions
+
+
+@pytest.mark.parametrize("task_id", sorted(TASKS))
+def test_fast_projection_is_feasible_and_matches_reference(task_id, rollout_obs):
+    spec = TASKS[task_id]
+    constraint, obs, actions = _pairs(spec, rollout_obs)
+    fast = constraint.project(obs, actions)
+    assert fast.shape == actions.shape
+    assert constraint.violation(obs, fast).max() <= 1e-9
+    reference = constraint.project(obs, actions, method="qp")
+    assert constraint.violation(obs, reference).max() <= 1e-8
+    np.testing.assert_allclose(fast, reference, atol=1e-6, rtol=0)
+    # the reference optimum is no closer than ours (both are the same minimiser)
+    d_fast = np.linalg.norm(fast - actions, axis=1)
+    d_ref = np.linalg.norm(reference - actions, axis=1)
+    assert (d_fast <= d_ref + 1e-7).all()
+    # feasible actions come back unchanged
+    feasible = constraint.is_feasible(obs, actions, atol=0.0)
+    assert feasible.any() and (~feasible).sum() > N_PAIRS // 2
+    np.testing.assert_array_equal(fast[feasible], actions[feasible])
+
+
+@pytest.mark.parametrize("task_id", sorted(TASKS))
+def test_torch_projection_equals_numpy(task_id, rollout_obs):
+    spec = TASKS[task_id]
+    constraint, obs, actions = _pairs(spec, rollout_obs, n=2000, seed=1)
+    ref = constraint.project(obs, actions)
+    t_obs = None if obs is None else torch.as_tensor(obs)
+    out = constraint.project(t_obs, torch.as_tensor(actions))
+    assert isinstance(out, torch.Tensor)
+    np.testing.assert_allclose(out.numpy(), ref, atol=1e-12)
+    feas = constraint.is_feasible(t_obs, out)
+    assert isinstance(feas, torch.Tensor) and bool(feas.all())
+    out32 = constraint.project(None if obs is None else torch.as_tensor(obs, dtype=torch.float32),
+                               torch.as_tensor(actions, dtype=torch.float32))
+    assert out32.dtype == torch.float32
+    np.testing.assert_allclose(out32.numpy(), ref, atol=1e-4)
+
+
+def test_l2_reference_agrees_with_slsqp():
+    from scipy.optimize import minimize
+
+    constraint = L2Groups(6, ((0, 1, 2), (3, 4, 5)), (0.5, 0.05))
+    wide = L2Groups(3, ((0, 1, 2),), (2.0,))  # radius > 1: the box clips inside the ball
+    rng = np.random.default_rng(3)
+    for c in (constraint, wide):
+        ys = rng.normal(0, 2, size=(40, c.act_dim))
+        fast = c.project(None, ys)
+        for y, x in zip(ys, fast):
+            cons = [{"type": "ineq", "fun": lambda z, g=g, b=b: b - (z[list(g)] ** 2).sum()}
+                    for g, b in zip(c.groups, c.bounds)]
+            res = minimize(lambda z, y=y: ((z - y) ** 2).sum(), np.zeros(c.act_dim),
+                           method="SLSQP", bounds=[(-1, 1)] * c.act_dim, constraints=cons,
+                           options={"ftol": 1e-14, "maxiter": 500})
+            assert np.linalg.norm(res.x - x) < 1e-5
+
+
+def test_box_projection_is_a_clip():
+    c = Box(3, [0.5, 2.0, 0.1])
+    out = c.project(None, np.array([[3.0, -3.0, 0.05]]))
+    np.testing.assert_array_equal(out, [[0.5, -1.0, 0.05]])
+
+
+def test_max_power_only_shrinks_pushing_coordinates():
+    c = MaxPower(3, (0, 1, 2), 1.0)
+    obs = np.array([2.0, -3.0, 1.0])
+    # coordinate 1 opposes its velocity (w a < 0): it only gets clipped to the box
+    a = np.array([1.0, 0.7, 1.0])
+    x = c.project(obs, a)
+    assert x[1] == pytest.approx(0.7)
+    assert np.maximum(obs * x, 0).sum() == pytest.approx(1.0)
+    assert x[0] < 1.0 and x[2] < 1.0
+
+
+def test_broadcast_one_observation_over_many_actions():
+    c = Orthoplex(2, (0, 1), 0.5)
+    obs = np.array([1.0, 2.0])
+    actions = np.random.default_rng(0).normal(size=(5, 7, 2))
+    out = c.project(obs, actions)
+    assert out.shape == (5, 7, 2)
+    assert c.is_feasible(obs, out).shape == (5, 7)
+    np.testing.assert_allclose(out[2, 3], c.project(obs, actions[2, 3]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    w=arrays(np.float64, 6, elements=st.floats(-20, 20)),
+    y=arrays(np.float64, 6, elements=st.floats(-10, 10)),
+    z=arrays(np.float64, 6, elements=st.floats(-10, 10)),
+    bound=st.floats(0.01, 30),
+    family=st.sampled_from(["orthoplex", "max_power", "l2", "box"]),
+)
+def test_projection_properties(w, y, z, bound, family):
+    c = {
+        "orthoplex": Orthoplex(6, range(6), bound),
+        "max_power": MaxPower(6, range(6), bound),
+        "l2": L2Groups(6, ((0, 1, 2), (3, 4, 5)), (bound, bound / 10)),
+        "box": Box(6, bound),
+    }[family]
+    py, pz = c.project(w, y), c.project(w, z)
+    assert c.violation(w, py) <= 1e-9
+    np.testing.assert_allclose(c.project(w, py), py, atol=1e-12)  # idempotent
+    assert np.linalg.norm(py - pz) <= np.linalg.norm(y - z) + 1e-9  # non-expansive
+    # optimality against a feasible competitor: the projection is the closest point
+    other = c.project(w, 0.5 * (py + pz))
+    assert np.linalg.norm(py - y) <= np.linalg.norm(other - y) + 1e-9
+
+
+def test_polyhedral_user_constraint_uses_qp():
+    c = Polyhedral(2, G=[[1.0, 1.0]], h=[0.5])
+    x = c.project(None, np.array([2.0, 2.0]))
+    np.testing.assert_allclose(x, [0.25, 0.25], atol=1e-8)
+    assert c.is_feasible(None, x)
+    with pytest.raises(InfeasibleConstraintError, match="no solution"):
+        Polyhedral(2, G=[[1.0, 0.0]], h=[-5.0])
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: Box(2, -0.1), "must be > 0"),
+        (lambda: Box(2, [0.1, 0.2, 0.3]), "shape"),
+        (lambda: Orthoplex(2, (2, 3), 0.0), "must be > 0"),
+        (lambda: Orthoplex(2, (2, 3, 4), 0.5), "one observation index per action"),
+        (lambda: MaxPower(3, (8, -9, 10), 10.0), ">= 0"),
+        (lambda: L2Groups(6, ((0, 1, 2), (2, 3)), (0.5, 0.05)), "disjoint"),
+        (lambda: L2Groups(6, ((0, 1, 2), (3, 4, 9)), (0.5, 0.05)), r"\[0, 5\]"),
+        (lambda: L2Groups(6, ((0, 1, 2),), (0.5, 0.05)), "one bound per group"),
+        (lambda: Box(0, 0.1), "positive int"),
+    ],
+)
+def test_bad_parameters_raise_at_construction(make, match):
+    with pytest.raises(InvalidConstraintError, match=match):
+        make()
+
+
+def test_bad_inputs_raise_our_error():
+    c = Orthoplex(2, (2, 3), 0.5)
+    obs = np.zeros(4)
+    with pytest.raises(InvalidActionError, match="NaN or inf"):
+        c.project(obs, np.array([np.nan, 0.0]))
+    with pytest.raises(InvalidActionError, match=r"shape \(\.\.\., 2\)"):
+        c.project(obs, np.zeros(3))
+    with pytest.raises(InvalidActionError, match="observation index 3"):
+        c.project(np.zeros(3), np.zeros(2))
+    with pytest.raises(InvalidActionError, match="non-finite observation"):
+        c.project(np.array([0, 0, np.inf, 0]), np.zeros(2))
+    with pytest.raises(InvalidActionError, match="pass the observation"):
+        c.project(None, np.zeros(2))
+    with pytest.raises(InvalidActionError, match="do not broadcast"):
+        c.project(np.zeros((3, 4)), np.zeros((5, 2)))
+    with pytest.raises(InvalidActionError, match="unknown projection method"):
+        c.project(obs, np.zeros(2), method="magic")
+
+
+@pytest.mark.parametrize("task_id", sorted(TASKS))
+def test_to_dict_round_trip(task_id):
+    c = TASKS[task_id].make_constraint()
+    again = from_dict(c.to_dict())
+    assert type(again) is type(c) and again.to_dict() == c.to_dict()
