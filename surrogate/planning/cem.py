@@ -1,0 +1,102 @@
+"""Cross-entropy method over action sequences, as in PETS (momentum, bounded std, elites).
+
+The optimizer knows nothing of environments or models: it samples ``(P, H, A)`` sequences from a
+diagonal Gaussian inside ``[lower, upper]``, hands them to an objective, and moves the Gaussian
+towards the elites of what the objective *used*. The objective may repair samples (the
+alignment objective makes every action feasible at the state it is applied at, redrawing
+rejected ones from the current Gaussian through the ``redraw`` callback it receives), so the
+distribution is fitted to feasible actions only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from acgym.errors import ACILError
+
+#: ``redraw(h, k) -> (k, A)``: ``k`` fresh samples of step ``h`` from the current Gaussian.
+Redraw = Callable[[int, int], torch.Tensor]
+#: ``objective(samples (P, H, A), redraw) -> costs (P,)`` or ``(costs (P,), used (P, H, A))``.
+Objective = Callable[[torch.Tensor, Redraw], "torch.Tensor | tuple[torch.Tensor, torch.Tensor]"]
+
+
+@dataclass
+class CEMResult:
+    best_actions: torch.Tensor
+    """``(H, A)`` lowest-cost sequence seen (as used by the objective)."""
+    best_cost: float
+    mean: torch.Tensor
+    """``(H, A)`` final Gaussian mean (for warm-starting the next step)."""
+    costs: list[float]
+    """Best cost of each iteration."""
+
+
+class CEMOptimizer:
+    """PETS-style CEM.
+
+    Args:
+        population: sequences sampled per iteration (PETS: 400-500).
+        elites: lowest-cost sequences the Gaussian is refitted to (mbrl-lib: 64 of 400).
+        iterations: refits per call (5).
+        alpha: momentum; ``mean <- alpha * mean + (1 - alpha) * elite_mean`` and likewise for
+            the variance (mbrl-lib: 0.1).
+        lower, upper: ``(A,)`` action bounds; the std is capped at half the distance from the
+            mean to the nearer bound, as in PETS.
+        init_std: initial std as a fraction of ``(upper - lower)``; ``None`` uses PETS' choice
+            ``(upper - lower) / 4``.
+        generator: torch RNG (device must match).
+    """
+
+    def __init__(self, population: int = 400, elites: int = 40, iterations: int = 5,
+                 alpha: float = 0.1, lower=-1.0, upper=1.0, init_std: float | None = None,
+                 device: str | torch.device = "cpu", generator: torch.Generator | None = None):
+        if not 0 < elites <= population:
+            raise ACILError(f"CEM needs 0 < elites <= population, got {elites} and {population}")
+        if not 0.0 <= alpha < 1.0:
+            raise ACILError(f"CEM momentum alpha must be in [0, 1), got {alpha}")
+        self.population, self.elites, self.iterations, self.alpha = (population, elites,
+                                                                     iterations, alpha)
+        self.device = torch.device(device)
+        self.lower = torch.as_tensor(lower, dtype=torch.float32, device=self.device)
+        self.upper = torch.as_tensor(upper, dtype=torch.float32, device=self.device)
+        self.init_std = init_std
+        self.generator = generator
+
+    def _sample(self, mean: torch.Tensor, std: torch.Tensor, count: int) -> torch.Tensor:
+        noise = torch.randn((count, *mean.shape), generator=self.generator, device=self.device)
+        return torch.maximum(torch.minimum(mean + std * noise, self.upper), self.lower)
+
+    def optimize(self, objective: Objective, mean: torch.Tensor) -> CEMResult:
+        """Minimise ``objective`` over sequences shaped like ``mean (H, A)`` (the warm start)."""
+        mean = mean.to(self.device, torch.float32).clone()
+        span = (self.upper - self.lower).expand_as(mean)
+        frac = 0.25 if self.init_std is None else self.init_std
+        var = (frac * span) ** 2
+        best_cost, best_actions, history = float("inf"), mean.clone(), []
+        for _ in range(self.iterations):
+            room = torch.minimum(mean - self.lower, self.upper - mean).clamp_min(0.0)
+            std = torch.minimum(var.sqrt(), room / 2)
+            samples = self._sample(mean, std, self.population)
+
+            def redraw(h: int, k: int, mean=mean, std=std) -> torch.Tensor:
+                return self._sample(mean[h], std[h], k)
+
+            out = objective(samples, redraw)
+            costs, used = out if isinstance(out, tuple) else (out, samples)
+            if costs.shape != (self.population,):
+                raise ACILError(f"CEM objective must return costs of shape "
+                                f"({self.population},), got {tuple(costs.shape)}")
+            if not torch.isfinite(costs).all():
+                raise ACILError("CEM objective returned NaN or inf costs")
+            order = torch.argsort(costs)
+            elite = used[order[: self.elites]]
+            if costs[order[0]] < best_cost:
+                best_cost = float(costs[order[0]])
+                best_actions = used[order[0]].clone()
+            mean = self.alpha * mean + (1 - self.alpha) * elite.mean(0)
+            var = self.alpha * var + (1 - self.alpha) * elite.var(0, unbiased=False)
+            history.append(float(costs[order[0]]))
+        return CEMResult(best_actions, best_cost, mean, history)

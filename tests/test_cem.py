@@ -1,0 +1,82 @@
+"""CEM finds known constrained minimisers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from acgym.constraints import Box, MaxPower
+from acgym.errors import ACILError
+from surrogate.planning import CEMOptimizer
+
+
+def _quadratic(target: torch.Tensor, repair):
+    def objective(samples, redraw):
+        used = repair(samples)
+        return ((used - target) ** 2).sum(dim=(1, 2)), used
+
+    return objective
+
+
+def test_cem_finds_clipped_minimiser_under_a_box():
+    target = torch.tensor([[0.8, -0.3], [-0.9, 0.05], [0.2, 0.6]])
+    box = Box(2, 0.5)
+    cem = CEMOptimizer(population=300, elites=30, iterations=12, alpha=0.1,
+                       generator=torch.Generator().manual_seed(0))
+    result = cem.optimize(_quadratic(target, lambda a: box.project(None, a)), torch.zeros(3, 2))
+    expected = box.project(None, target)
+    torch.testing.assert_close(result.best_actions, expected, atol=0.03, rtol=0)
+    assert result.costs[-1] <= result.costs[0]
+    assert bool(box.is_feasible(None, result.best_actions).all())
+
+
+def test_cem_finds_projection_under_a_power_constraint():
+    state = torch.tensor([3.0, -2.0, 1.0])
+    power = MaxPower(3, (0, 1, 2), 1.0)
+    target = torch.tensor([[0.9, -0.8, 0.7]])  # power 2.7 + 1.6 + 0.7 > 1: infeasible
+    cem = CEMOptimizer(population=400, elites=40, iterations=15, alpha=0.1,
+                       generator=torch.Generator().manual_seed(1))
+
+    def repair(a):
+        return power.project(state, a)
+
+    result = cem.optimize(_quadratic(target, repair), torch.zeros(1, 3))
+    expected = power.project(state, target)
+    assert bool(power.is_feasible(state, result.best_actions).all())
+    torch.testing.assert_close(result.best_actions, expected, atol=0.05, rtol=0)
+
+
+def test_cem_redraw_samples_come_from_the_current_gaussian():
+    cem = CEMOptimizer(population=50, elites=5, iterations=1,
+                       generator=torch.Generator().manual_seed(0))
+    seen = {}
+
+    def objective(samples, redraw):
+        seen["redrawn"] = redraw(0, 1000)
+        return samples.pow(2).sum(dim=(1, 2))
+
+    cem.optimize(objective, torch.full((2, 1), 0.5))
+    redrawn = seen["redrawn"]
+    assert redrawn.shape == (1000, 1)
+    assert abs(float(redrawn.mean()) - 0.5) < 0.05
+    assert float(redrawn.max()) <= 1.0 and float(redrawn.min()) >= -1.0
+
+
+def test_cem_rejects_bad_objectives_and_settings():
+    with pytest.raises(ACILError, match="elites"):
+        CEMOptimizer(population=10, elites=20)
+    cem = CEMOptimizer(population=10, elites=2, iterations=1)
+    with pytest.raises(ACILError, match="NaN or inf"):
+        cem.optimize(lambda s, r: torch.full((10,), float("nan")), torch.zeros(2, 1))
+    with pytest.raises(ACILError, match="shape"):
+        cem.optimize(lambda s, r: torch.zeros(3), torch.zeros(2, 1))
+
+
+def test_cem_is_reproducible_with_a_generator():
+    def run():
+        cem = CEMOptimizer(population=64, elites=8, iterations=3,
+                           generator=torch.Generator().manual_seed(5))
+        return cem.optimize(lambda s, r: (s - 0.3).pow(2).sum(dim=(1, 2)), torch.zeros(4, 2))
+
+    np.testing.assert_array_equal(run().best_actions.numpy(), run().best_actions.numpy())
