@@ -65,7 +65,14 @@ class ActionConstraintWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._episode_steps = 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
+        """Reset; ``options={"initial_state": obs0}`` starts the episode at ``obs0`` (see
+        :func:`acgym.envs.state.reset_to_observation`)."""
+        if options and "initial_state" in options:
+            from acgym.envs.state import reset_to_observation
+
+            obs, info = reset_to_observation(self.env, options["initial_state"], seed, options)
+        else:
+            obs, info = self.env.reset(seed=seed, options=options)
         self._last_obs = np.asarray(self._obs_fn(obs), dtype=np.float64)
         self._episode_projections = 0
         self._episode_steps = 0

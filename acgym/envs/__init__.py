@@ -1,0 +1,1 @@
+"""Base environments of the ACIL tasks (point maze, robosuite Wipe)."""
