@@ -1,0 +1,322 @@
+"""DTWIL surrogate-demonstration generation (paper Algorithm 1), resumable.
+
+Each iteration picks the next expert trajectory (round robin), retrains the dynamics ensemble on
+the expert transitions plus every rollout so far, aligns one episode in the real constrained
+env with :class:`~surrogate.planning.alignment.AlignmentController`, adds the rollout to the
+model data, and keeps per expert trajectory the surrogate with the lowest DTW to it. The run
+stops when the environment-step budget is spent.
+
+A checkpoint is written after every alignment episode (``state.json``, ``model.npz``,
+``rollouts.npz``, ``surrogates.npz``; plain arrays and JSON, no pickle, each written atomically),
+and :func:`generate_surrogates` with ``resume=True`` continues from it. Every random choice is
+seeded from ``(seed, iteration)``, so an interrupted and resumed run equals an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from acgym.datasets import Trajectory
+from acgym.dtw import dtw, metric_normalizer
+from acgym.errors import ACILError
+from acgym.io_utils import atomic_path
+from acgym.tasks import get_task
+from surrogate.models import ProbabilisticEnsemble
+from surrogate.planning.alignment import AlignmentController, PlannerConfig
+
+
+@dataclass
+class ModelConfig:
+    """Dynamics ensemble and its training (PETS/mbrl-lib defaults)."""
+
+    ensemble_size: int = 5
+    hidden: int = 200
+    n_layers: int = 4
+    epochs: int = 50
+    """Maximum epochs per retraining (early stopping on held-out data ends most sooner)."""
+    patience: int = 5
+    batch_size: int = 256
+    lr: float = 1e-3
+
+
+@dataclass
+class DTWILConfig:
+    """One DTWIL run."""
+
+    task: str
+    """Task id or label, e.g. ``"ACIL/Maze2d-MB-v0"`` or ``"M+B"``."""
+    budget: int = 50_000
+    """Total real environment steps over all alignment episodes (paper: 50K)."""
+    seed: int = 0
+    episode_cap: float = 1.5
+    """An alignment episode stops after ``ceil(episode_cap * T_expert)`` steps at the latest
+    (it also stops when the expert trajectory is consumed or the env ends)."""
+    bound: float | tuple | None = None
+    """Constraint bound (default: the paper's)."""
+    device: str = "auto"
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> DTWILConfig:
+        data = dict(data)
+        planner = PlannerConfig(**data.pop("planner", {}))
+        model = ModelConfig(**data.pop("model", {}))
+        if isinstance(data.get("bound"), list):
+            data["bound"] = tuple(data["bound"])
+        return cls(**data, planner=planner, model=model)
+
+
+#: Named settings. ``quick``: a few minutes on a laptop CPU (tests, ``acil demo``);
+#: ``paper``: PETS-like planner at the paper's 50K budget.
+PROFILES: dict[str, dict] = {
+    "quick": {
+        "budget": 3000,
+        "planner": {"horizon": 10, "population": 100, "elites": 10, "cem_iterations": 3},
+        "model": {"ensemble_size": 5, "hidden": 64, "n_layers": 2, "epochs": 30},
+    },
+    "paper": {"budget": 50_000},
+}
+
+
+def make_config(task: str, profile: str = "paper", **overrides) -> DTWILConfig:
+    """A :class:`DTWILConfig` from a profile, with keyword overrides (nested dicts for
+    ``planner`` and ``model``)."""
+    if profile not in PROFILES:
+        raise ACILError(f"unknown profile {profile!r}; choose from {sorted(PROFILES)}")
+    base = json.loads(json.dumps(PROFILES[profile]))
+    for key, value in overrides.items():
+        if key in ("planner", "model"):
+            base.setdefault(key, {}).update(value)
+        elif value is not None:
+            base[key] = value
+    return DTWILConfig.from_dict({"task": task, **base})
+
+
+@dataclass
+class RunState:
+    """What a checkpoint holds besides arrays."""
+
+    iteration: int = 0
+    env_steps: int = 0
+    best_dtw: list = field(default_factory=list)
+    """Per expert trajectory: DTW of its best surrogate so far (``inf`` = none yet)."""
+    history: list = field(default_factory=list)
+    """One record per alignment episode."""
+
+
+# ---------------------------------------------------------------------- checkpoint i/o
+def _save_npz(path: Path, arrays: dict) -> None:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+
+
+def _model_arrays(model: ProbabilisticEnsemble) -> dict:
+    return {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
+
+
+def _load_model_arrays(model: ProbabilisticEnsemble, path: Path) -> None:
+    with np.load(path) as data:
+        model.load_state_dict({k: torch.as_tensor(data[k]) for k in data.files})
+
+
+def _trajs_to_arrays(trajs: dict[int, Trajectory]) -> dict:
+    out = {}
+    for i, t in trajs.items():
+        out[f"{i}/obs"], out[f"{i}/acts"] = t.obs, t.acts
+        out[f"{i}/rews"] = t.rews if t.rews is not None else np.zeros(len(t.acts))
+        out[f"{i}/terminal"] = np.array(t.terminal)
+    return out
+
+
+def _trajs_from_arrays(path: Path) -> dict[int, Trajectory]:
+    out: dict[int, Trajectory] = {}
+    with np.load(path) as data:
+        ids = sorted({int(k.split("/")[0]) for k in data.files})
+        for i in ids:
+            out[i] = Trajectory(obs=data[f"{i}/obs"], acts=data[f"{i}/acts"],
+                                rews=data[f"{i}/rews"], terminal=bool(data[f"{i}/terminal"]))
+    return out
+
+
+# ---------------------------------------------------------------------- the algorithm
+@dataclass
+class DTWILResult:
+    surrogates: dict[int, Trajectory]
+    """Best surrogate per expert trajectory index."""
+    best_dtw: list[float]
+    state: RunState
+    config: DTWILConfig
+
+
+def reset_to_expert_start(env: gym.Env, expert: Trajectory, seed: int) -> np.ndarray:
+    """Reset ``env`` to the expert's initial state: from its observation where the simulator
+    allows (Maze2d, Hopper, HalfCheetah), else by the demonstration's reset seed (Wipe)."""
+    try:
+        obs, _ = env.reset(seed=seed, options={"initial_state": expert.obs[0]})
+        return obs
+    except ACILError:
+        if expert.seed is None:
+            raise
+    obs, _ = env.reset(seed=expert.seed)
+    if not np.allclose(obs, expert.obs[0], atol=1e-6):
+        raise ACILError(f"reset(seed={expert.seed}) does not reproduce the expert's initial "
+                        "observation; the demonstration and the environment do not match")
+    return obs
+
+
+def align_episode(env: gym.Env, controller: AlignmentController, expert: Trajectory,
+                  max_steps: int, seed: int, progress=None) -> tuple[Trajectory, dict]:
+    """Run one alignment episode from the expert's initial state; returns the surrogate and
+    a summary (steps, return, final progression, why it ended)."""
+    obs = reset_to_expert_start(env, expert, seed)
+    observations, actions, rewards = [obs], [], []
+    terminated = truncated = False
+    reason = "cap"
+    for _ in range(max_steps):
+        action = controller.act(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
+        observations.append(obs)
+        actions.append(info["acgym"]["applied_action"])
+        rewards.append(float(reward))
+        if progress is not None:
+            progress.update(1)
+        if terminated or truncated:
+            reason = "terminated" if terminated else "truncated"
+            break
+        if controller.done:
+            reason = "expert consumed"
+            break
+    traj = Trajectory(obs=np.asarray(observations, dtype=np.float64),
+                      acts=np.asarray(actions, dtype=np.float64),
+                      rews=np.asarray(rewards, dtype=np.float64), terminal=bool(terminated))
+    summary = {"steps": len(actions), "return": float(np.sum(rewards)), "t_pg": controller.t_pg,
+               "expert_len": len(expert.acts), "end": reason}
+    return traj, summary
+
+
+def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
+                        resume: bool = False, progress: bool = True,
+                        max_iterations: int | None = None, log=print) -> DTWILResult:
+    """Run DTWIL's surrogate generation (Algorithm 1) and checkpoint into ``out_dir``.
+
+    Args:
+        config: the run's settings.
+        experts: expert trajectories (unconstrained actions).
+        out_dir: checkpoint folder; with ``resume=True`` an existing checkpoint is continued
+            (its config must match), without it an existing checkpoint is an error.
+        max_iterations: stop after this many alignment episodes in this call (for tests and
+            for splitting a run); the budget still bounds the total.
+
+    Returns:
+        the best surrogate per expert trajectory and the run state.
+    """
+    spec = get_task(config.task)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    state_path = out / "state.json"
+    if state_path.exists() and not resume:
+        raise ACILError(f"{out} already holds a DTWIL checkpoint; pass resume=True (--resume) "
+                        "to continue it or choose another folder")
+    if not experts:
+        raise ACILError("DTWIL needs at least one expert trajectory")
+    torch.manual_seed(config.seed)
+    model = ProbabilisticEnsemble(len(experts[0].obs[0]), len(experts[0].acts[0]),
+                                  config.model.ensemble_size, config.model.hidden,
+                                  config.model.n_layers, device=config.device, seed=config.seed)
+    run = RunState(best_dtw=[math.inf] * len(experts))
+    surrogates: dict[int, Trajectory] = {}
+    rollouts: list[Trajectory] = []
+    if state_path.exists():
+        saved = json.loads(state_path.read_text())
+        if saved["config"] != json.loads(json.dumps(asdict(config))):
+            raise ACILError(f"the checkpoint in {out} was made with another config; "
+                            "resume with the same settings or use a new folder")
+        run = RunState(**saved["run"])
+        run.best_dtw = [math.inf if v is None else v for v in run.best_dtw]
+        _load_model_arrays(model, out / "model.npz")
+        if (out / "surrogates.npz").exists():
+            surrogates = _trajs_from_arrays(out / "surrogates.npz")
+        if (out / "rollouts.npz").exists():
+            rollouts = list(_trajs_from_arrays(out / "rollouts.npz").values())
+        log(f"resumed at iteration {run.iteration}, {run.env_steps} env steps")
+
+    metric_norm = metric_normalizer([t.obs for t in experts])
+    env = gym.make(spec.id, bound=config.bound) if config.bound is not None else gym.make(spec.id)
+    constraint = env.get_wrapper_attr("constraint")
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=config.budget, initial=run.env_steps, desc=f"DTWIL {spec.label}",
+                   unit="step")
+    done_here = 0
+    while run.env_steps < config.budget and (max_iterations is None
+                                             or done_here < max_iterations):
+        it = run.iteration
+        index = it % len(experts)
+        expert = experts[index]
+        t0 = time.time()
+        data = experts + rollouts
+        report = model.fit(np.concatenate([t.obs[:-1] for t in data]),
+                           np.concatenate([t.acts for t in data]),
+                           np.concatenate([t.obs[1:] for t in data]),
+                           epochs=config.model.epochs, batch_size=config.model.batch_size,
+                           lr=config.model.lr, patience=config.model.patience,
+                           seed=config.seed * 1_000_003 + it)
+        t_fit = time.time() - t0
+        controller = AlignmentController(model, constraint, expert.obs, expert.acts,
+                                         config.planner, seed=config.seed * 1_000_003 + it)
+        cap = min(math.ceil(config.episode_cap * len(expert.acts)),
+                  config.budget - run.env_steps)
+        traj, summary = align_episode(env, controller, expert, cap,
+                                      seed=config.seed * 1_000_003 + it, progress=bar)
+        if not bool(constraint.is_feasible(traj.obs[:-1] if constraint.needs_obs else None,
+                                           traj.acts, atol=1e-8).all()):
+            raise ACILError("internal error: an executed surrogate action is infeasible")
+        rollouts.append(traj)
+        distance = dtw(metric_norm(traj.obs), metric_norm(expert.obs))
+        improved = distance < run.best_dtw[index]
+        if improved:
+            run.best_dtw[index] = float(distance)
+            surrogates[index] = traj
+        run.env_steps += summary["steps"]
+        run.iteration += 1
+        done_here += 1
+        run.history.append({"iteration": it, "expert": index, "dtw": float(distance),
+                            "improved": bool(improved), "fit_epochs": report.epochs,
+                            "model_val_mse": report.val_mse, "fit_seconds": t_fit,
+                            "align_seconds": time.time() - t0 - t_fit, **summary})
+        _checkpoint(out, config, run, model, rollouts, surrogates)
+        if bar is not None:
+            bar.set_postfix(it=it, dtw=f"{distance:.2f}", ret=f"{summary['return']:.1f}")
+    if bar is not None:
+        bar.close()
+    env.close()
+    return DTWILResult(surrogates, list(run.best_dtw), run, config)
+
+
+def _checkpoint(out: Path, config, run: RunState, model, rollouts, surrogates) -> None:
+    _save_npz(out / "model.npz", _model_arrays(model))
+    _save_npz(out / "rollouts.npz", _trajs_to_arrays(dict(enumerate(rollouts))))
+    _save_npz(out / "surrogates.npz", _trajs_to_arrays(surrogates))
+    payload = {"config": asdict(config), "run": asdict(run)}
+    payload["run"]["best_dtw"] = [None if math.isinf(v) else v for v in run.best_dtw]
+    with atomic_path(out / "state.json") as tmp:
+        Path(tmp).write_text(json.dumps(payload, indent=1))
+    # a CSV of the episodes, for people who would rather look at a table
+    lines = ["iteration,expert,steps,return,dtw,improved,t_pg,expert_len,end"]
+    lines += [f"{h['iteration']},{h['expert']},{h['steps']},{h['return']:.4f},{h['dtw']:.4f},"
+              f"{int(h['improved'])},{h['t_pg']},{h['expert_len']},{h['end']}"
+              for h in run.history]
+    with atomic_path(out / "episodes.csv") as tmp:
+        Path(tmp).write_text("\n".join(lines) + "\n")

@@ -1,0 +1,231 @@
+"""DTW trajectory alignment: the MPC objective and controller of DTWIL (paper Algorithm 2).
+
+Layers (as mbrl-lib's): :class:`~surrogate.planning.cem.CEMOptimizer` is a pure optimizer;
+:class:`AlignmentObjective` turns a batch of sampled action sequences into feasible model
+rollouts and scores them against the expert segment; :class:`AlignmentController` owns the
+``(H, A)`` warm start, the progression ``t_pg`` and ERC, and returns one action per real step.
+
+Per real step ``t`` with current state ``s_t`` and progression ``t_pg``:
+
+1. CEM samples ``(P, H, A)`` sequences. During the model rollout, every action is made feasible
+   *at the predicted state it is applied at*: rejected samples are redrawn from the current CEM
+   Gaussian (rejection sampling, ``rejection_tries`` rounds), and what is still infeasible is
+   projected exactly (acgym's projection), so no candidate is ever infeasible.
+2. ERC: for ``h < h_erc`` the applied action is ``beta * Proj_C(s_h)(a^e_{t_pg + h}) +
+   (1 - beta) * a_h``; a convex combination of two feasible actions of a convex set is feasible.
+3. The ensemble propagates ``s_0 = s_t`` for ``H`` steps (TS-inf: candidate ``p`` uses member
+   ``p mod E``). The candidate sequence ``[s_0, s_1, ..., s_H]`` (``H + 1`` states) is scored by
+   DTW against the expert segment ``s_e[t_pg : t_pg + H]``, both min-max normalised by the
+   expert trajectory's range.
+4. The first action of the lowest-cost sequence is executed. The progression of that sequence
+   (from the warping path against the segment without its final state,
+   :func:`acgym.dtw.progression`, first planned state at index 1) advances ``t_pg``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from acgym.constraints import Constraint
+from acgym.dtw import MinMaxNormalizer, batched_dtw
+from acgym.errors import ACILError
+from surrogate.models import ProbabilisticEnsemble
+from surrogate.planning.cem import CEMOptimizer
+
+
+@dataclass
+class PlannerConfig:
+    """MPC settings (PETS defaults where the paper is silent)."""
+
+    horizon: int = 30
+    population: int = 400
+    elites: int = 40
+    cem_iterations: int = 5
+    alpha: float = 0.1
+    """CEM momentum."""
+    rejection_tries: int = 3
+    """Redraw rounds for infeasible samples before the exact projection takes over."""
+    erc_beta: float = 0.05
+    """ERC weight of the projected expert action (paper's best: 0.05); 0 disables ERC."""
+    erc_horizon: int = 5
+    """Number of leading planned actions blended with expert actions (paper: 5)."""
+    objective: str = "dtw"
+    """``"dtw"`` (paper) or ``"l2"`` (step-by-step Euclidean distance, the ablation)."""
+    progression: str = "async"
+    """``"async"`` (from the warping path, paper) or ``"sync"`` (``t_pg += 1`` every step)."""
+    max_advance: int = 1
+    """Largest progression per real step in async mode (Algorithm 2 adds at most 1)."""
+    normalize: bool = True
+    """Min-max normalise states by the expert trajectory's range before DTW (paper)."""
+    execute_steps: int = 1
+    """Planned actions executed per plan (paper: 1 beats 3 or 5)."""
+
+
+class AlignmentObjective:
+    """Scores CEM samples: feasible model rollouts, ERC, DTW to the expert segment.
+
+    Args:
+        model: the dynamics ensemble.
+        constraint: the task's action constraint (evaluated on predicted states).
+        config: planner settings.
+        generator: torch RNG for the model's sampling noise.
+    """
+
+    def __init__(self, model: ProbabilisticEnsemble, constraint: Constraint,
+                 config: PlannerConfig, generator: torch.Generator | None = None,
+                 normalizer=None):
+        if config.population % model.ensemble_size:
+            raise ACILError(f"population ({config.population}) must be a multiple of the "
+                            f"ensemble size ({model.ensemble_size}) for TS-inf propagation")
+        self.model, self.constraint, self.config = model, constraint, config
+        self.generator = generator
+        self._normalizer = normalizer
+        self.reset_step(None, None, None)
+
+    def reset_step(self, state, segment, expert_actions) -> None:
+        """Set the current real state ``(obs_dim,)``, the normalised expert segment ``(m, d)``
+        and the projected-at-plan-time expert actions ``(k, A)`` used by ERC."""
+        self.state, self.segment, self.expert_actions = state, segment, expert_actions
+        self.best_cost, self.best_advance = float("inf"), 0
+
+    def _feasible(self, states: torch.Tensor, actions: torch.Tensor, h: int, redraw):
+        c = self.constraint
+        obs = states if c.needs_obs else None
+        for _ in range(self.config.rejection_tries):
+            bad = ~c.is_feasible(obs, actions, atol=0.0, validate=False)
+            n_bad = int(bad.sum())
+            if n_bad == 0:
+                return actions
+            actions = actions.clone()
+            actions[bad] = redraw(h, n_bad)
+        bad = ~c.is_feasible(obs, actions, atol=0.0, validate=False)
+        if bool(bad.any()):
+            actions = actions.clone()
+            actions[bad] = c.project(None if obs is None else obs[bad], actions[bad],
+                                     validate=False).to(actions.dtype)
+        return actions
+
+    def rollout(self, samples: torch.Tensor, redraw) -> tuple[torch.Tensor, torch.Tensor]:
+        """Feasible model rollouts of ``samples (P, H, A)`` from the current state.
+
+        Returns:
+            ``states (P, H + 1, obs_dim)`` (index 0 is the real current state) and the actions
+            actually applied, ``(P, H, A)``.
+        """
+        P, H, A = samples.shape
+        E = self.model.ensemble_size
+        dev = samples.device
+        states = torch.empty(P, H + 1, self.model.obs_dim, device=dev)
+        states[:, 0] = self.state
+        used = torch.empty_like(samples)
+        cfg = self.config
+        for h in range(H):
+            s = states[:, h]
+            a = self._feasible(s, samples[:, h], h, redraw)
+            if cfg.erc_beta > 0 and self.expert_actions is not None and h < min(
+                    cfg.erc_horizon, len(self.expert_actions)):
+                expert = self.expert_actions[h].expand(P, A)
+                obs = s if self.constraint.needs_obs else None
+                expert = self.constraint.project(obs, expert, validate=False).to(a.dtype)
+                a = cfg.erc_beta * expert + (1 - cfg.erc_beta) * a
+            used[:, h] = a
+            nxt = self.model.step(s.view(E, P // E, -1), a.view(E, P // E, -1),
+                                  generator=self.generator)
+            states[:, h + 1] = nxt.reshape(P, -1)
+        return states, used
+
+    def __call__(self, samples: torch.Tensor, redraw):
+        states, used = self.rollout(samples, redraw)
+        z = self.normalize(states)
+        if self.config.objective == "l2":
+            m = len(self.segment)
+            k = min(m, z.shape[1])
+            costs = (z[:, :k] - self.segment[:k]).norm(dim=-1).sum(-1)
+            advance = torch.ones(len(costs), dtype=torch.int64)
+        else:
+            costs, advance = batched_dtw(z, self.segment, return_progression=True, first=1)
+        i = int(torch.argmin(costs))
+        if float(costs[i]) < self.best_cost:
+            self.best_cost, self.best_advance = float(costs[i]), int(advance[i])
+        return costs, used
+
+    def normalize(self, states: torch.Tensor) -> torch.Tensor:
+        """Min-max normalised states (identity when normalisation is off)."""
+        return self._normalizer(states) if self._normalizer is not None else states
+
+
+class AlignmentController:
+    """Follows one expert trajectory with MPC; call :meth:`act` once per real step.
+
+    Args:
+        model: dynamics ensemble (trained).
+        constraint: the task's constraint.
+        expert_obs: ``(T + 1, obs_dim)`` expert states.
+        expert_actions: ``(T, A)`` expert (unconstrained) actions, for ERC.
+        config: planner settings.
+        seed: seeds the CEM sampler and the model noise.
+    """
+
+    def __init__(self, model: ProbabilisticEnsemble, constraint: Constraint,
+                 expert_obs: np.ndarray, expert_actions: np.ndarray, config: PlannerConfig,
+                 seed: int = 0):
+        dev = model.device
+        self.config, self.constraint = config, constraint
+        self.generator = torch.Generator(device=dev).manual_seed(seed)
+        self.expert_obs = torch.as_tensor(expert_obs, dtype=torch.float32, device=dev)
+        self.expert_actions = torch.as_tensor(expert_actions, dtype=torch.float32, device=dev)
+        normalizer = None
+        if config.normalize:
+            norm = MinMaxNormalizer.fit(np.asarray(expert_obs, dtype=np.float64))
+            low = torch.as_tensor(norm.low, dtype=torch.float32, device=dev)
+            scale = torch.as_tensor(norm.scale, dtype=torch.float32, device=dev)
+
+            def normalizer(x):
+                return (x - low) * scale
+
+        self.objective = AlignmentObjective(model, constraint, config, self.generator,
+                                            normalizer)
+        self.cem = CEMOptimizer(config.population, config.elites, config.cem_iterations,
+                                config.alpha, -1.0, 1.0, device=dev, generator=self.generator)
+        self.t_pg = 0
+        self._mean = torch.zeros(config.horizon, constraint.act_dim, device=dev)
+        self._queue: list[np.ndarray] = []
+
+    @property
+    def done(self) -> bool:
+        """Whether the expert trajectory is consumed (progression reached its last state)."""
+        return self.t_pg >= len(self.expert_obs) - 1
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Plan from the real state ``obs (obs_dim,)``; return the action to execute ``(A,)``
+        (feasible at ``obs``) and advance the progression."""
+        if self._queue:
+            return self._queue.pop(0)
+        cfg = self.config
+        dev = self._mean.device
+        state = torch.as_tensor(obs, dtype=torch.float32, device=dev)
+        seg_end = min(self.t_pg + cfg.horizon, len(self.expert_obs))
+        segment = self.objective.normalize(self.expert_obs[self.t_pg: seg_end])
+        erc = self.expert_actions[self.t_pg: self.t_pg + cfg.erc_horizon]
+        self.objective.reset_step(state, segment, erc if len(erc) else None)
+        result = self.cem.optimize(self.objective, self._mean)
+        plan = result.best_actions.double().cpu().numpy()
+        # the first action was made feasible at the predicted s_0, which is the real state;
+        # re-project in float64 so that float32 rounding cannot leave it a hair outside
+        first = plan[: cfg.execute_steps]
+        c = self.constraint
+        first[0] = c.project(obs if c.needs_obs else None, first[0])
+        self._queue = [a for a in first[1:]]
+        # warm start: shift the CEM mean by the executed steps
+        k = cfg.execute_steps
+        self._mean = torch.cat([result.mean[k:], torch.zeros(k, c.act_dim, device=dev)])
+        if cfg.progression == "sync":
+            advance = k
+        else:
+            advance = min(self.objective.best_advance, cfg.max_advance) if k == 1 else \
+                self.objective.best_advance
+        self.t_pg = min(self.t_pg + advance, len(self.expert_obs) - 1)
+        return first[0]
