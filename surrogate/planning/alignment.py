@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from acgym.constraints import Constraint
+from acgym.constraints import Box, Constraint
 from acgym.dtw import MinMaxNormalizer, batched_dtw
 from acgym.errors import ACILError
 from surrogate.models import ProbabilisticEnsemble
@@ -83,6 +83,9 @@ class AlignmentObjective:
         self.model, self.constraint, self.config = model, constraint, config
         self.generator = generator
         self._normalizer = normalizer
+        #: True when the CEM bounds already are the feasible set (box constraints): the samples
+        #: need no rejection step
+        self.samples_are_feasible = False
         self.reset_step(None, None, None)
 
     def reset_step(self, state, segment, expert_actions) -> None:
@@ -93,15 +96,17 @@ class AlignmentObjective:
 
     def _feasible(self, states: torch.Tensor, actions: torch.Tensor, h: int, redraw):
         c = self.constraint
+        if self.samples_are_feasible:
+            return actions
         obs = states if c.needs_obs else None
+        bad = ~c.is_feasible(obs, actions, atol=0.0, validate=False)
         for _ in range(self.config.rejection_tries):
-            bad = ~c.is_feasible(obs, actions, atol=0.0, validate=False)
             n_bad = int(bad.sum())
             if n_bad == 0:
                 return actions
             actions = actions.clone()
             actions[bad] = redraw(h, n_bad)
-        bad = ~c.is_feasible(obs, actions, atol=0.0, validate=False)
+            bad = ~c.is_feasible(obs, actions, atol=0.0, validate=False)
         if bool(bad.any()):
             actions = actions.clone()
             actions[bad] = c.project(None if obs is None else obs[bad], actions[bad],
@@ -145,6 +150,10 @@ class AlignmentObjective:
             k = min(m, z.shape[1])
             costs = (z[:, :k] - self.segment[:k]).norm(dim=-1).sum(-1)
             advance = torch.ones(len(costs), dtype=torch.int64)
+        elif z.device.type == "cpu":  # the numba kernel beats the torch wavefront on a CPU
+            costs, advance = batched_dtw(z.numpy(), self.segment.numpy(),
+                                         return_progression=True, first=1)
+            costs, advance = torch.from_numpy(costs), torch.from_numpy(advance)
         else:
             costs, advance = batched_dtw(z, self.segment, return_progression=True, first=1)
         i = int(torch.argmin(costs))
@@ -188,8 +197,14 @@ class AlignmentController:
 
         self.objective = AlignmentObjective(model, constraint, config, self.generator,
                                             normalizer)
+        lower, upper = -1.0, 1.0
+        if isinstance(constraint, Box):
+            # the feasible set is the sampling box itself: sample inside it, no rejection
+            upper = torch.as_tensor(np.minimum(constraint.bound, 1.0), dtype=torch.float32)
+            lower = -upper
+            self.objective.samples_are_feasible = True
         self.cem = CEMOptimizer(config.population, config.elites, config.cem_iterations,
-                                config.alpha, -1.0, 1.0, device=dev, generator=self.generator)
+                                config.alpha, lower, upper, device=dev, generator=self.generator)
         self.t_pg = 0
         self._mean = torch.zeros(config.horizon, constraint.act_dim, device=dev)
         self._queue: list[np.ndarray] = []
