@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from acgym.errors import ACILError
 
@@ -38,6 +39,57 @@ def _cmd_experts_train(args) -> int:
     return 0
 
 
+def _cmd_experts_collect(args) -> int:
+    from acgym.experts.collect import collect_expert_demos
+
+    path = collect_expert_demos(args.env, args.n, args.seed, args.root, args.overwrite,
+                                args.policy)
+    print(f"wrote {path}")
+    return 0
+
+
+def _load_experts(source: str | None, task: str, n: int | None):
+    import acgym.datasets as datasets
+    from acgym.tasks import get_task
+
+    if source is None:  # the shipped demos of the task's base env
+        base = get_task(task).base_id.split("/")[1].split("-")[0].lower()
+        source = f"acil/{base}-expert-v0"
+    trajs = list(datasets.load(source).trajectories)
+    return trajs[:n] if n else trajs
+
+
+def _cmd_surrogate(args) -> int:
+    from surrogate.dtwil import generate_surrogates, make_config
+    from surrogate.export import write_surrogates
+
+    config = make_config(args.task, args.profile, budget=args.budget, seed=args.seed,
+                         device=args.device)
+    experts = _load_experts(args.experts, args.task, args.n_experts)
+    result = generate_surrogates(config, experts, Path(args.out) / "dtwil", resume=args.resume)
+    paths = write_surrogates(result, args.out, command="acil " + " ".join(sys.argv[1:]),
+                             experts_source=args.experts or "shipped expert demos")
+    print(f"surrogate dataset: {paths['hdf5']} (Minari root {Path(args.out) / 'minari'})")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from surrogate.demo import run_demo
+
+    run_demo(args.out, n_experts=args.n_experts, budget=args.budget, seed=args.seed,
+             resume=not args.fresh)
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from acgym.datasets import export
+
+    path = export(args.src, args.dst, format=args.format, root=args.root,
+                  overwrite=args.overwrite)
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="acil", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -55,6 +107,54 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="checkpoint dir (default checkpoints/ENV); "
                    "an existing checkpoint there is resumed")
     p.set_defaults(func=_cmd_experts_train)
+    p = esub.add_parser("collect", help="roll out an expert and write its demos as a dataset")
+    p.add_argument("env", choices=["maze2d", "hopper", "halfcheetah", "wipe"])
+    p.add_argument("--n", type=int, default=None, help="demos (default 100/5/5/10)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--root", default=None, help="Minari dataset root (default: the shipped "
+                   "datasets inside the package)")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--policy", default=None, help="SB3 expert zip (hopper/halfcheetah; "
+                   "default acgym/data/experts/ENV.zip)")
+    p.set_defaults(func=_cmd_experts_collect)
+
+    p = sub.add_parser("surrogate", help="DTWIL: generate feasible surrogate demonstrations")
+    p.add_argument("--task", required=True, help="task id or label, e.g. ACIL/Hopper-HB-v0")
+    p.add_argument("--experts", default=None, help="expert dataset id or file (default: the "
+                   "shipped acil/<env>-expert-v0)")
+    p.add_argument("--n-experts", type=int, default=None, help="use the first N expert demos")
+    p.add_argument("--profile", default="paper", choices=["quick", "paper"])
+    p.add_argument("--budget", type=int, default=None, help="total env steps (paper: 50000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto")
+    p.add_argument("--out", required=True, help="run folder (checkpoint + datasets)")
+    p.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
+    p.set_defaults(func=_cmd_surrogate)
+
+    p = sub.add_parser("demo", help="quick DTWIL vs projected BC on Maze2d-MB (minutes)")
+    p.add_argument("--out", default="runs/demo")
+    p.add_argument("--n-experts", type=int, default=4)
+    p.add_argument("--budget", type=int, default=None, help="default: the quick profile's")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint")
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("export", help="convert datasets between Minari and plain HDF5")
+    p.add_argument("src", help="dataset id, Minari data folder or .hdf5 file")
+    p.add_argument("dst", help="--format minari: a dataset id (namespace/name-vN) written under "
+                   "--root; --format hdf5: the .hdf5 file")
+    p.add_argument("--root", default=None, help="Minari dataset root (default: "
+                   "MINARI_DATASETS_PATH or ~/.minari/datasets)")
+    p.add_argument("--format", required=True, choices=["minari", "hdf5"])
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=_cmd_export)
+
+    try:
+        from baselines.cli import add_compare_parser
+    except ImportError:  # the comparison runner is optional while baselines grow
+        pass
+    else:
+        add_compare_parser(sub)
     return parser
 
 

@@ -4,4 +4,4 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 . "${VENV:-.venv}/bin/activate"
-acil tasks
+acil demo "$@"

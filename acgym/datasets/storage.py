@@ -685,9 +685,32 @@ def _load_minari_dir(
     return ds
 
 
+def recorded_constraint_checker(ds: Dataset) -> ConstraintChecker | None:
+    """The checker of the constraint recorded in a surrogate dataset's metadata (or None)."""
+    spec = ds.metadata.constraint
+    if ds.metadata.kind != "surrogate" or not spec:
+        return None
+    from acgym.constraints import from_dict
+    from acgym.errors import InvalidConstraintError
+
+    try:
+        constraint = from_dict(spec)
+    except (InvalidConstraintError, TypeError) as exc:
+        raise DatasetError(f"{ds.path or ds.dataset_id}: recorded constraint {spec} is not "
+                           f"valid: {exc}") from None
+
+    def checker(obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
+        return np.asarray(constraint.is_feasible(obs if constraint.needs_obs else None, acts,
+                                                 atol=1e-6))
+
+    return checker
+
+
 def _maybe_validate(
     ds: Dataset, do_validate: bool, checker: ConstraintChecker | None, source: Path
 ) -> None:
+    if do_validate and checker is None:
+        checker = recorded_constraint_checker(ds)  # surrogate data: its own constraint
     if do_validate:
         validate(ds, checker, source=source)
     elif checker is not None:

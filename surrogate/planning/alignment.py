@@ -62,6 +62,8 @@ class PlannerConfig:
     """Min-max normalise states by the expert trajectory's range before DTW (paper)."""
     execute_steps: int = 1
     """Planned actions executed per plan (paper: 1 beats 3 or 5)."""
+    state_indices: tuple[int, ...] | None = None
+    """Observation entries compared by the objective and the progression (default: all)."""
 
 
 class AlignmentObjective:
@@ -162,7 +164,7 @@ class AlignmentObjective:
         return costs, used
 
     def normalize(self, states: torch.Tensor) -> torch.Tensor:
-        """Min-max normalised states (identity when normalisation is off)."""
+        """States as the objective compares them (selected entries, min-max normalised)."""
         return self._normalizer(states) if self._normalizer is not None else states
 
 
@@ -186,14 +188,20 @@ class AlignmentController:
         self.generator = torch.Generator(device=dev).manual_seed(seed)
         self.expert_obs = torch.as_tensor(expert_obs, dtype=torch.float32, device=dev)
         self.expert_actions = torch.as_tensor(expert_actions, dtype=torch.float32, device=dev)
-        normalizer = None
+        obs_dim = self.expert_obs.shape[1]
+        idx = torch.as_tensor(config.state_indices if config.state_indices is not None
+                              else range(obs_dim), device=dev)
+        low = torch.zeros(obs_dim, device=dev)
+        scale = torch.ones(obs_dim, device=dev)
         if config.normalize:
             norm = MinMaxNormalizer.fit(np.asarray(expert_obs, dtype=np.float64))
             low = torch.as_tensor(norm.low, dtype=torch.float32, device=dev)
             scale = torch.as_tensor(norm.scale, dtype=torch.float32, device=dev)
+        low, scale = low[idx], scale[idx]
 
-            def normalizer(x):
-                return (x - low) * scale
+        def normalizer(x: torch.Tensor) -> torch.Tensor:
+            """``(..., obs_dim)`` -> ``(..., len(state_indices))`` min-max normalised."""
+            return (x.index_select(-1, idx) - low) * scale
 
         self.objective = AlignmentObjective(model, constraint, config, self.generator,
                                             normalizer)

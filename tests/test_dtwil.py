@@ -1,0 +1,128 @@
+"""DTWIL: ERC, progression on known dynamics, end-to-end Maze2d-MB, resume."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import acgym.datasets as datasets
+from acgym.constraints import Box
+from acgym.errors import ACILError
+from surrogate.dtwil import generate_surrogates, make_config
+from surrogate.export import write_surrogates
+from surrogate.planning.alignment import AlignmentController, AlignmentObjective, PlannerConfig
+
+
+class IntegratorModel:
+    """Known dynamics ``s' = s + a`` in the ensemble's interface (2 members)."""
+
+    ensemble_size, obs_dim = 2, 2
+    device = torch.device("cpu")
+
+    def step(self, obs, act, generator=None, deterministic=False):
+        return obs + act
+
+
+def _line_expert(T=30, speed=0.1):
+    obs = np.stack([np.arange(T + 1) * speed, np.zeros(T + 1)], axis=1)
+    acts = np.tile([speed, 0.0], (T, 1))
+    return obs, acts
+
+
+def test_erc_mixes_exactly():
+    box = Box(2, 0.5)
+    cfg = PlannerConfig(horizon=4, population=4, erc_beta=0.25, erc_horizon=2)
+    objective = AlignmentObjective(IntegratorModel(), box, cfg)
+    objective.samples_are_feasible = True
+    expert = torch.tensor([[0.9, -0.2], [0.1, 0.1], [0.3, 0.3]])
+    objective.reset_step(torch.zeros(2), torch.zeros(3, 2), expert)
+    samples = torch.full((4, 4, 2), 0.2)
+    _, used = objective.rollout(samples, redraw=None)
+    proj = box.project(None, expert)
+    torch.testing.assert_close(used[:, 0], (0.25 * proj[0] + 0.75 * 0.2).expand(4, 2))
+    torch.testing.assert_close(used[:, 1], (0.25 * proj[1] + 0.75 * 0.2).expand(4, 2))
+    torch.testing.assert_close(used[:, 2:], samples[:, 2:])  # beyond h_erc: untouched
+
+
+def _follow(bound: float, steps: int = 15) -> int:
+    obs, acts = _line_expert()
+    cfg = PlannerConfig(horizon=6, population=64, elites=8, cem_iterations=4, erc_beta=0.0)
+    ctl = AlignmentController(IntegratorModel(), Box(2, bound), obs, acts, cfg, seed=0)
+    state = obs[0].copy()
+    for _ in range(steps):
+        action = ctl.act(state)
+        assert np.all(np.abs(action) <= bound + 1e-9)
+        state = state + action
+    return ctl.t_pg
+
+
+def test_progression_advances_when_the_agent_keeps_up_and_not_when_it_lags():
+    assert _follow(bound=0.2, steps=15) >= 12  # can match the expert's pace: t_pg ~ steps
+    assert _follow(bound=0.01, steps=15) <= 3  # ten times too slow: stays near the start
+
+
+def _tiny_config(budget=90, **planner):
+    return make_config(
+        "ACIL/Maze2d-MB-v0",
+        "quick",
+        budget=budget,
+        seed=3,
+        device="cpu",
+        planner={"horizon": 5, "population": 20, "elites": 4, "cem_iterations": 2, **planner},
+        model={"ensemble_size": 2, "hidden": 16, "n_layers": 1, "epochs": 3},
+    )
+
+
+def _experts(n=2, length=15):
+    from acgym.datasets import Trajectory
+
+    demos = list(datasets.load("acil/maze2d-expert-v0").trajectories)[:n]
+    return [
+        Trajectory(obs=d.obs[: length + 1], acts=d.acts[:length], rews=d.rews[:length])
+        for d in demos
+    ]
+
+
+def test_end_to_end_maze_writes_a_feasible_surrogate_dataset(tmp_path):
+    torch.set_num_threads(1)
+    result = generate_surrogates(_tiny_config(), _experts(), tmp_path / "run", progress=False)
+    assert result.state.env_steps == 90
+    assert set(result.surrogates) == {0, 1}
+    assert all(np.isfinite(result.best_dtw))
+    paths = write_surrogates(result, tmp_path, command="test", experts_source="test")
+    loaded = datasets.load(paths["hdf5"])  # validates against the recorded constraint
+    assert loaded.metadata.kind == "surrogate" and loaded.metadata.task == "M+B"
+    acts = np.concatenate([t.acts for t in loaded.trajectories])
+    # stored as float32 (the action space's dtype): feasible up to float32 rounding
+    assert np.abs(acts).max() <= np.float32(0.1)
+    minari = datasets.load(paths["minari"])
+    assert len(minari.trajectories) == 2
+    assert (tmp_path / "run" / "episodes.csv").read_text().count("\n") == 1 + result.state.iteration
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    torch.set_num_threads(1)
+    config, experts = _tiny_config(budget=60), _experts()
+    full = generate_surrogates(config, experts, tmp_path / "full", progress=False)
+    part = generate_surrogates(
+        config, experts, tmp_path / "split", progress=False, max_iterations=1
+    )
+    assert part.state.iteration == 1
+    with pytest.raises(ACILError, match="resume"):
+        generate_surrogates(config, experts, tmp_path / "split", progress=False)
+    resumed = generate_surrogates(config, experts, tmp_path / "split", progress=False, resume=True)
+    assert resumed.state.iteration == full.state.iteration
+    assert resumed.best_dtw == full.best_dtw
+    for i in full.surrogates:
+        np.testing.assert_array_equal(resumed.surrogates[i].acts, full.surrogates[i].acts)
+    a = json.loads((tmp_path / "full" / "state.json").read_text())["run"]["history"]
+    b = json.loads((tmp_path / "split" / "state.json").read_text())["run"]["history"]
+    strip = [{k: v for k, v in h.items() if "seconds" not in k} for h in a]
+    assert strip == [{k: v for k, v in h.items() if "seconds" not in k} for h in b]
+    with pytest.raises(ACILError, match="another config"):
+        generate_surrogates(
+            _tiny_config(budget=61), experts, tmp_path / "split", progress=False, resume=True
+        )
