@@ -56,7 +56,7 @@ class DTWILConfig:
     budget: int = 50_000
     """Total real environment steps over all alignment episodes (paper: 50K)."""
     seed: int = 0
-    episode_cap: float = 3.0
+    episode_cap: float = 5.0
     """An alignment episode stops after ``ceil(episode_cap * T_expert)`` steps at the latest
     (it also stops when the expert trajectory is consumed or the env ends)."""
     bound: float | tuple | None = None
