@@ -53,7 +53,7 @@ def main() -> None:
                 obs_cache[spec.base_id] = random_rollout_observations(spec.base_id, args.n)
             obs = obs_cache[spec.base_id]
         actions = rng.normal(0, 3, size=(args.n, c.act_dim))
-        c.project(obs, actions[:10])  # compile the numba kernel outside the timing
+        c.project(None if obs is None else obs[:10], actions[:10])  # compile numba first
         times = []
         for _ in range(args.repeats):
             t0 = time.perf_counter()

@@ -12,46 +12,60 @@ from numba import njit
 
 
 @njit(cache=True)
-def _g(u, w, lam):
-    total = 0.0
-    for i in range(u.shape[0]):
-        v = u[i] - lam * w[i]
-        if v > 1.0:
-            v = 1.0
-        if v > 0.0:
-            total += w[i] * v
-    return total
-
-
-@njit(cache=True)
 def weighted_l1_rows(y, w_abs, c):
-    """Project each row of ``y (N, n)`` onto ``{sum_i w_abs_i |x_i| <= c, |x_i| <= 1}``."""
+    """Project each row of ``y (N, n)`` onto ``{sum_i w_abs_i |x_i| <= c, |x_i| <= 1}``.
+
+    Sweep over the sorted breakpoints of ``g(lam)``: between them ``g`` is linear with slope
+    ``-sum w_i^2`` over the coordinates strictly inside ``(0, 1)``; a coordinate enters at
+    ``(|y_i| - 1) / w_i`` and leaves at ``|y_i| / w_i``. ``O(n log n)`` per row.
+    """
     N, n = y.shape
     out = np.empty_like(y)
     u = np.empty(n)
+    keys = np.empty(2 * n)
+    dslope = np.empty(2 * n)
     for r in range(N):
+        g = 0.0
+        slope = 0.0
+        k = 0
         for i in range(n):
             u[i] = abs(y[r, i])
-        w = w_abs[r]
-        lo, g_lo = 0.0, _g(u, w, 0.0)
-        if g_lo > c:
-            hi, g_hi = np.inf, 0.0
-            for i in range(n):
-                if w[i] > 0.0:
-                    for b in ((u[i] - 1.0) / w[i], u[i] / w[i]):
-                        if b <= 0.0:
-                            continue
-                        gb = _g(u, w, b)
-                        if gb >= c:
-                            if b > lo:
-                                lo, g_lo = b, gb
-                        elif b < hi:
-                            hi, g_hi = b, gb
-            lam = lo + (g_lo - c) * (hi - lo) / (g_lo - g_hi)
-        else:
-            lam = 0.0
+            wi = w_abs[r, i]
+            g += wi * min(u[i], 1.0)
+            if wi > 0.0 and u[i] > 0.0:
+                enter = (u[i] - 1.0) / wi
+                if enter > 0.0:
+                    keys[k] = enter
+                    dslope[k] = -wi * wi
+                    k += 1
+                else:  # already inside (0, 1] at lam = 0
+                    slope -= wi * wi
+                keys[k] = u[i] / wi
+                dslope[k] = wi * wi
+                k += 1
+        lam = 0.0
+        if g > c:
+            # insertion sort of the k events (k <= 2n, small)
+            for a in range(1, k):
+                kv, dv = keys[a], dslope[a]
+                b = a - 1
+                while b >= 0 and keys[b] > kv:
+                    keys[b + 1] = keys[b]
+                    dslope[b + 1] = dslope[b]
+                    b -= 1
+                keys[b + 1] = kv
+                dslope[b + 1] = dv
+            prev = 0.0
+            for e in range(k):
+                g_next = g + slope * (keys[e] - prev)
+                if g_next <= c:
+                    break
+                g = g_next
+                prev = keys[e]
+                slope += dslope[e]
+            lam = prev + (g - c) / (-slope) if slope < 0.0 else prev
         for i in range(n):
-            v = u[i] - lam * w[i]
+            v = u[i] - lam * w_abs[r, i]
             v = min(max(v, 0.0), 1.0)
             out[r, i] = v if y[r, i] >= 0.0 else -v
     return out
