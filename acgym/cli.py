@@ -90,6 +90,39 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _cmd_bc(args) -> int:
+    import gymnasium as gym
+
+    from baselines.bc import BC
+
+    env = gym.make(get_task_id(args.task))
+    bc = BC(env.observation_space, env.action_space, args.data, seed=args.seed,
+            device=args.device)
+    history = bc.train(n_batches=args.batches)
+    bc.save(args.out)
+    print(f"BC on {args.data}: final loss {history['loss'][-1]:.4f}; policy saved to {args.out}")
+    return 0
+
+
+def _cmd_evaluate(args) -> int:
+    import json
+
+    from baselines.bc import BC
+    from baselines.evaluation import evaluate_policy
+
+    policy = BC.load_policy(args.policy, device="cpu")
+    result = evaluate_policy(policy, args.task, n_episodes=args.episodes, seed=args.seed,
+                             expert_trajectories=args.experts)
+    print(json.dumps(result.summary(), indent=1))
+    return 0
+
+
+def get_task_id(task: str) -> str:
+    from acgym.tasks import get_task
+
+    return get_task(task).id
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="acil", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -138,6 +171,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint")
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("bc", help="behaviour cloning on a dataset (SB3 policy zip)")
+    p.add_argument("--data", required=True, help="dataset id or file (expert or surrogate)")
+    p.add_argument("--task", required=True, help="task whose spaces the policy uses")
+    p.add_argument("--out", required=True, help="policy .zip")
+    p.add_argument("--batches", type=int, default=10_000, help="gradient steps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto")
+    p.set_defaults(func=_cmd_bc)
+
+    p = sub.add_parser("evaluate", help="evaluate a policy on a constrained task")
+    p.add_argument("--policy", required=True, help="policy .zip (acil bc)")
+    p.add_argument("--task", required=True)
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--seed", type=int, default=10_000, help="episode k resets with seed+k")
+    p.add_argument("--experts", default=None, help="expert dataset for d_DTW")
+    p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("export", help="convert datasets between Minari and plain HDF5")
     p.add_argument("src", help="dataset id, Minari data folder or .hdf5 file")

@@ -1,0 +1,79 @@
+"""DTWIL results in the paper's layout: expert, projected BC, surrogate data, DTWIL+BC, d_DTW.
+
+For each finished DTWIL run folder (``acil surrogate --out DIR``; one per seed) of a task:
+
+- **projected BC**: BC on the original expert demos, evaluated behind the projection wrapper;
+- **surrogate**: the surrogate demonstrations themselves (their mean return; Maze2d: the share
+  that reached the goal);
+- **DTWIL+BC**: BC on the surrogate demos;
+
+both BC policies trained with the same number of gradient steps and seed, and evaluated on
+``episodes`` episodes from random initial states (episode ``k`` reset with seed
+``10_000 + k``), reporting the paper's score (Maze2d: success rate, else return) and
+``d_DTW`` against the expert demos (``docs/metrics.md``). Mean +- std over the runs (seeds).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+EVAL_SEED = 10_000
+
+
+def _bc_policy(env, demos, seed: int, n_batches: int):
+    from baselines.bc import BC
+
+    bc = BC(env.observation_space, env.action_space, demos, seed=seed, device="cpu")
+    bc.train(n_batches=n_batches)
+    return bc.policy
+
+
+def evaluate_run(run_dir, experts, n_batches: int = 10_000, episodes: int = 50) -> dict:
+    """Scores of one DTWIL run folder (its seed is read from its checkpoint)."""
+    import gymnasium as gym
+
+    import acgym.datasets as datasets
+    from acgym.dtw import metric_normalizer
+    from baselines.evaluation import evaluate_policy
+
+    run_dir = Path(run_dir)
+    state = json.loads((run_dir / "dtwil" / "state.json").read_text())
+    task, seed = state["config"]["task"], state["config"]["seed"]
+    surrogate = datasets.load(run_dir / "surrogate.hdf5")
+    env = gym.make(task)
+    normalizer = metric_normalizer([t.obs for t in experts])
+    out = {"run": str(run_dir), "seed": seed, "task": task,
+           "env_steps": state["run"]["env_steps"]}
+    sur_returns = np.array([np.sum(t.rews) for t in surrogate.trajectories])
+    out["surrogate_score"] = float(np.mean(sur_returns > 0)) if task.startswith(
+        "ACIL/Maze2d") else float(np.mean(sur_returns))
+    for name, demos in (("projected_bc", experts), ("dtwil_bc", surrogate.trajectories)):
+        policy = _bc_policy(env, demos, seed, n_batches)
+        result = evaluate_policy(policy, task, n_episodes=episodes, seed=EVAL_SEED,
+                                 expert_trajectories=experts, normalizer=normalizer)
+        summary = result.summary()
+        out[f"{name}_score"] = summary["score"]
+        out[f"{name}_d_dtw"] = summary["d_dtw_mean"]
+        out[f"{name}_projection_rate"] = summary["projection_rate"]
+    env.close()
+    return out
+
+
+def format_table(rows: list[dict], expert_score: float, label: str) -> str:
+    """One markdown row per task: mean +- std over the runs."""
+
+    def ms(key):
+        v = np.array([r[key] for r in rows], dtype=float)
+        return f"{v.mean():.2f} ± {v.std():.2f}" if abs(v.mean()) < 10 else \
+            f"{v.mean():.0f} ± {v.std():.0f}"
+
+    return (f"| {label} | {expert_score:.2f} | {ms('projected_bc_score')} | "
+            f"{ms('surrogate_score')} | {ms('dtwil_bc_score')} | {ms('projected_bc_d_dtw')} | "
+            f"{ms('dtwil_bc_d_dtw')} | {len(rows)} |")
+
+
+TABLE_HEADER = ("| task | expert | projected BC | surrogate data | DTWIL+BC | d_DTW projected BC "
+                "| d_DTW DTWIL+BC | seeds |\n|---|---|---|---|---|---|---|---|")
