@@ -1,1 +1,48 @@
-"""baselines: SB3-compatible imitation learners."""
+"""baselines: SB3-compatible imitation learners for the ACIL comparison (``docs/baselines.md``).
+
+* :class:`~baselines.bc.BC`: behavioural cloning into an SB3 ``ActorCriticPolicy``;
+* :class:`~baselines.adversarial.GAIL` (``D(s, a)``), :class:`~baselines.adversarial.GAIfO`
+  (``D(s, s')``), :class:`~baselines.adversarial.AIRL` (``f = g + gamma h(s') - h(s)``,
+  logit ``f - log pi``) on the shared :class:`~baselines.adversarial.AdversarialTrainer`
+  (SB3 generator, PPO by default or SAC);
+* :class:`~baselines.bco.BCO`: BCO(alpha), an inverse dynamics model fit on the learner's own
+  projected interaction, then BC on the inferred actions, iterated;
+* :func:`~baselines.evaluation.evaluate_policy`: return / success rate, ``d_dtw`` and projection
+  rate in the constrained (projecting) env;
+* :mod:`baselines.runner` and ``acil compare``: the resumable grid and the paper's table.
+
+Every learner trains in the task's constrained env (projection wrapper), respects an env-step
+cap (default 50K), evaluates periodically, keeps the best checkpoint (SB3 save/load) and logs to
+CSV / TensorBoard. Names are imported lazily, so ``import baselines`` stays cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "BC": "baselines.bc",
+    "BCO": "baselines.bco",
+    "GAIL": "baselines.adversarial",
+    "GAIfO": "baselines.adversarial",
+    "AIRL": "baselines.adversarial",
+    "AdversarialTrainer": "baselines.adversarial",
+    "EvalResult": "baselines.evaluation",
+    "evaluate_policy": "baselines.evaluation",
+    "CompareConfig": "baselines.runner",
+    "run_grid": "baselines.runner",
+    "write_report": "baselines.runner",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'baselines' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)

@@ -137,11 +137,13 @@ def main() -> None:
     expert_obs = np.cumsum(rng.normal(size=(200, OBS)), axis=0) * 0.1
     expert_act = rng.uniform(-1, 1, size=(199, ACT))
     ctl = AlignmentController(ens, Box(ACT, bound), expert_obs, expert_act, cfg, seed=0)
+    cfg16 = PlannerConfig(**{**cfg.__dict__, "model_dtype": "bfloat16"})
+    ctl16 = AlignmentController(ens, Box(ACT, bound), expert_obs, expert_act, cfg16, seed=0)
     state = expert_obs[0]
 
-    def ours():
-        ctl.t_pg = 0
-        ctl.act(state)
+    def ours(controller=ctl):
+        controller.t_pg = 0
+        controller.act(state)
 
     plain = PlainEnsemble(ens)
     low = torch.as_tensor(expert_obs.min(0), dtype=torch.float32)
@@ -150,6 +152,7 @@ def main() -> None:
     s0 = torch.as_tensor(state, dtype=torch.float32)
 
     t_ours = median_time(ours, args.repeats)
+    t_bf16 = median_time(lambda: ours(ctl16), args.repeats)
     t_plain = median_time(lambda: plain_mpc_step(plain, s0, segment, low, scale, cfg, bound),
                           args.repeats)
     flops = model_flops(cfg.population, cfg.horizon, cfg.cem_iterations)
@@ -159,6 +162,8 @@ def main() -> None:
           f"torch threads {args.threads}")
     print(f"plain PyTorch step   {t_plain * 1e3:8.1f} ms")
     print(f"ACIL step            {t_ours * 1e3:8.1f} ms   speed-up x{t_plain / t_ours:.2f}")
+    print(f"ACIL step, bfloat16  {t_bf16 * 1e3:8.1f} ms   speed-up x{t_plain / t_bf16:.2f} "
+          "(model_dtype='bfloat16')")
     print(f"model FLOPs {flops / 1e9:.1f} GFLOP -> floor {floor * 1e3:.0f} ms at "
           f"{args.gflops:.0f} GFLOP/s; ACIL is x{t_ours / floor:.2f} the floor")
 

@@ -56,3 +56,24 @@ def test_fit_rejects_bad_data():
     s2[3, 0] = np.nan
     with pytest.raises(ACILError, match="non-finite"):
         model.fit(s, a, s2)
+
+
+def test_planning_predictor_matches_the_model():
+    model = ProbabilisticEnsemble(5, 2, ensemble_size=3, hidden=32, n_layers=3, device="cpu")
+    with torch.no_grad():
+        model.in_mean.uniform_(-1, 1)
+        model.in_std.uniform_(0.5, 2.0)
+        model.out_mean.uniform_(-0.1, 0.1)
+        model.out_std.uniform_(0.5, 2.0)
+    obs, act = torch.randn(3, 10, 5), torch.randn(3, 10, 2)
+    ref = model.step(obs, act, deterministic=True)
+    fast = model.predictor(torch.float32)(obs, act, deterministic=True)
+    torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-5)
+    low = model.predictor(torch.bfloat16)(obs, act, deterministic=True)
+    assert low.dtype == torch.float32
+    rel = ((low - ref).abs().max() / (ref - obs).abs().max()).item()
+    assert 0 < rel < 0.05  # bf16 is close, but not exact
+    # with the same generator, the stochastic step draws the same noise
+    g1, g2 = torch.Generator().manual_seed(0), torch.Generator().manual_seed(0)
+    torch.testing.assert_close(model.predictor()(obs, act, generator=g1),
+                               model.step(obs, act, generator=g2), atol=1e-5, rtol=1e-5)

@@ -64,6 +64,10 @@ class PlannerConfig:
     """Planned actions executed per plan (paper: 1 beats 3 or 5)."""
     state_indices: tuple[int, ...] | None = None
     """Observation entries compared by the objective and the progression (default: all)."""
+    model_dtype: str = "float32"
+    """Precision of the dynamics network inside the planner: ``"float32"`` or ``"bfloat16"``
+    (several times faster on CPUs with AMX/AVX-512-BF16 and on GPUs; see
+    ``ProbabilisticEnsemble.predictor``)."""
 
 
 class AlignmentObjective:
@@ -84,6 +88,11 @@ class AlignmentObjective:
                             f"ensemble size ({model.ensemble_size}) for TS-inf propagation")
         self.model, self.constraint, self.config = model, constraint, config
         self.generator = generator
+        if config.model_dtype not in ("float32", "bfloat16"):
+            raise ACILError(f"model_dtype must be 'float32' or 'bfloat16', got "
+                            f"{config.model_dtype!r}")
+        predictor = getattr(model, "predictor", None)
+        self._step = predictor(getattr(torch, config.model_dtype)) if predictor else model.step
         self._normalizer = normalizer
         #: True when the CEM bounds already are the feasible set (box constraints): the samples
         #: need no rejection step
@@ -139,8 +148,8 @@ class AlignmentObjective:
                 expert = self.constraint.project(obs, expert, validate=False).to(a.dtype)
                 a = cfg.erc_beta * expert + (1 - cfg.erc_beta) * a
             used[:, h] = a
-            nxt = self.model.step(s.view(E, P // E, -1), a.view(E, P // E, -1),
-                                  generator=self.generator)
+            nxt = self._step(s.view(E, P // E, -1), a.view(E, P // E, -1),
+                             generator=self.generator)
             states[:, h + 1] = nxt.reshape(P, -1)
         return states, used
 

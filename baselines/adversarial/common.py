@@ -1,0 +1,663 @@
+"""Shared adversarial machinery (as ``imitation.algorithms.adversarial.common``).
+
+An :class:`AdversarialTrainer` holds
+
+* an SB3 generator (PPO by default, SAC as an option) that acts in the task's constrained env
+  (projection wrapper), so every executed action is feasible;
+* a reward net (:class:`RewardNet`) read by the discriminator;
+* a :class:`RewardVecEnvWrapper` that replaces the env reward by the learned one (the true
+  reward stays in ``info["original_env_rew"]``) and buffers the generator's transitions
+  ``(s, a_applied, s', done)`` for the discriminator;
+* the expert transitions (demonstrations).
+
+Training alternates rounds: the generator learns for ``gen_train_timesteps`` env steps on the
+current learned reward, then the discriminator takes ``n_disc_updates_per_round`` Adam steps on
+binary cross-entropy between expert batches (label 1) and the newest generator samples
+(label 0). Subclasses (GAIL, GAIfO, AIRL) supply only the discriminator logits
+(:meth:`AdversarialTrainer.logits_expert_is_high`) and the reward net.
+
+The action the discriminator sees for generator samples is the *applied* action
+(``info["acgym"]["applied_action"]``, after projection), the action the simulator executed.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.utils import get_device
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from torch import nn
+from torch.nn import functional as F
+
+from acgym.errors import ACILError
+from baselines.common import as_trajectories, as_transitions, normalizer_kwargs, obs_statistics
+from baselines.protocol import (
+    DEFAULT_EVAL_EPISODES,
+    DEFAULT_TOTAL_TIMESTEPS,
+    EvalTracker,
+    make_logger,
+)
+
+GENERATORS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+
+#: Generator defaults (on top of SB3's) chosen for a 50K-step budget.
+GEN_DEFAULTS: dict[str, dict[str, Any]] = {
+    "ppo": {"n_steps": 1024, "batch_size": 64, "n_epochs": 10, "learning_rate": 3e-4,
+            "gamma": 0.99, "gae_lambda": 0.95, "ent_coef": 0.0},
+    "sac": {"learning_starts": 1000, "batch_size": 256, "learning_rate": 3e-4,
+            "buffer_size": 100_000},
+}
+
+
+# --------------------------------------------------------------------------- reward fn seam
+class RewardFn(Protocol):
+    """The seam between the env wrapper and the learner (as ``imitation``'s ``RewardFn``)."""
+
+    def __call__(self, obs: np.ndarray, acts: np.ndarray, next_obs: np.ndarray,
+                 dones: np.ndarray) -> np.ndarray:
+        """``(n, obs_dim), (n, act_dim), (n, obs_dim), (n,)`` -> rewards ``(n,)``."""
+        ...
+
+
+class RewardVecEnvWrapper(VecEnvWrapper):
+    """Replaces a VecEnv's rewards by ``reward_fn(s, a, s', done)`` and buffers transitions.
+
+    ``a`` is the action the simulator executed (``info["acgym"]["applied_action"]`` when the env
+    reports it, else the action passed to ``step``); ``s'`` the true final observation of an
+    episode that ended (``info["terminal_observation"]``), not the reset one. The original
+    reward is kept in ``info["original_env_rew"]``; :attr:`env_steps` counts env steps
+    (``n_envs`` per ``step``).
+
+    Args:
+        venv: the VecEnv (one Box observation).
+        reward_fn: the learned reward.
+        buffer_size: generator transitions kept for the discriminator (newest first out last).
+    """
+
+    def __init__(self, venv: VecEnv, reward_fn: RewardFn, buffer_size: int = 4096) -> None:
+        super().__init__(venv)
+        self.reward_fn = reward_fn
+        self.buffer_size = int(buffer_size)
+        obs_dim = int(np.prod(venv.observation_space.shape))
+        act_dim = int(np.prod(venv.action_space.shape))
+        self._buf = {"obs": np.zeros((self.buffer_size, obs_dim), np.float32),
+                     "acts": np.zeros((self.buffer_size, act_dim), np.float32),
+                     "next_obs": np.zeros((self.buffer_size, obs_dim), np.float32),
+                     "dones": np.zeros(self.buffer_size, bool)}
+        self._pos = 0
+        self._full = False
+        self.env_steps = 0
+        self._last_obs: np.ndarray | None = None
+        self._actions: np.ndarray | None = None
+        self.episode_true_returns: list[float] = []
+        self._true_ret = np.zeros(venv.num_envs)
+
+    def reset(self) -> np.ndarray:
+        obs = self.venv.reset()
+        self._last_obs = np.array(obs, copy=True)
+        self._true_ret[:] = 0.0
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.array(actions, copy=True)
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        obs, rews, dones, infos = self.venv.step_wait()
+        if self._last_obs is None:
+            raise ACILError("RewardVecEnvWrapper.step before reset; call reset() first")
+        next_obs = np.array(obs, copy=True)
+        acts = np.array(self._actions, dtype=np.float32).reshape(len(infos), -1)
+        for i, info in enumerate(infos):
+            if dones[i] and "terminal_observation" in info:
+                next_obs[i] = info["terminal_observation"]
+            rec = info.get("acgym")
+            if rec is not None:
+                acts[i] = rec["applied_action"]
+        dones_b = np.asarray(dones, dtype=bool)
+        learned = np.asarray(self.reward_fn(self._last_obs, acts, next_obs, dones_b),
+                             dtype=np.float32).reshape(-1)
+        self._true_ret += rews
+        for i, info in enumerate(infos):
+            info["original_env_rew"] = float(rews[i])
+            info["learned_rew"] = float(learned[i])
+            if dones[i]:
+                self.episode_true_returns.append(float(self._true_ret[i]))
+                self._true_ret[i] = 0.0
+        self._store(self._last_obs, acts, next_obs, dones_b)
+        self._last_obs = np.array(obs, copy=True)
+        self.env_steps += len(infos)
+        return obs, learned, dones, infos
+
+    def _store(self, obs, acts, next_obs, dones) -> None:
+        for k in range(len(obs)):
+            j = self._pos
+            self._buf["obs"][j] = obs[k]
+            self._buf["acts"][j] = acts[k]
+            self._buf["next_obs"][j] = next_obs[k]
+            self._buf["dones"][j] = dones[k]
+            self._pos = (self._pos + 1) % self.buffer_size
+            self._full = self._full or self._pos == 0
+
+    @property
+    def n_buffered(self) -> int:
+        """Generator transitions currently buffered."""
+        return self.buffer_size if self._full else self._pos
+
+    def sample(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """``n`` buffered generator transitions drawn uniformly (with replacement).
+
+        Returns:
+            ``obs (n, obs_dim)``, ``acts (n, act_dim)``, ``next_obs (n, obs_dim)``,
+            ``dones (n,)``.
+        """
+        if self.n_buffered == 0:
+            raise ACILError("no generator transitions buffered yet; train the generator first")
+        idx = rng.integers(0, self.n_buffered, size=int(n))
+        return {k: v[idx] for k, v in self._buf.items()}
+
+
+# --------------------------------------------------------------------------- reward nets
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int = 1,
+        activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
+    """A plain MLP ``(B, in_dim) -> (B, out_dim)``."""
+    layers: list[nn.Module] = []
+    last = in_dim
+    for h in hidden:
+        layers += [nn.Linear(last, int(h)), activation()]
+        last = int(h)
+    layers.append(nn.Linear(last, out_dim))
+    return nn.Sequential(*layers)
+
+
+class RewardNet(nn.Module):
+    """Base of the reward nets: which inputs, and their normalisation.
+
+    Observations are z-normalised by fixed statistics (the experts' by default, set by the
+    trainer with :meth:`set_obs_statistics`); actions enter as they are (they lie in a box).
+
+    Args:
+        observation_space: ``Box (obs_dim,)``.
+        action_space: ``Box (act_dim,)``.
+        use_state, use_action, use_next_state, use_done: the inputs read.
+    """
+
+    def __init__(self, observation_space: gym.spaces.Box, action_space: gym.spaces.Box, *,
+                 use_state: bool = True, use_action: bool = True, use_next_state: bool = False,
+                 use_done: bool = False) -> None:
+        super().__init__()
+        if not (use_state or use_action or use_next_state or use_done):
+            raise ValueError("a reward net needs at least one input (use_state, use_action, ...)")
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.use_state, self.use_action = use_state, use_action
+        self.use_next_state, self.use_done = use_next_state, use_done
+        self.obs_dim = int(np.prod(observation_space.shape))
+        self.act_dim = int(np.prod(action_space.shape))
+        self.register_buffer("obs_mean", th.zeros(self.obs_dim))
+        self.register_buffer("obs_std", th.ones(self.obs_dim))
+
+    @property
+    def in_dim(self) -> int:
+        """Width of the concatenated input."""
+        return (self.obs_dim * (int(self.use_state) + int(self.use_next_state))
+                + self.act_dim * int(self.use_action) + int(self.use_done))
+
+    def set_obs_statistics(self, obs: np.ndarray) -> None:
+        """Normalise observations by the mean/std of ``obs (N, obs_dim)``."""
+        mean, std = obs_statistics(obs)
+        self.obs_mean.copy_(th.as_tensor(mean))
+        self.obs_std.copy_(th.as_tensor(std))
+
+    def norm(self, obs: th.Tensor) -> th.Tensor:
+        """``(B, obs_dim)`` -> normalised, clipped to ``[-10, 10]``."""
+        return ((obs - self.obs_mean) / self.obs_std).clamp(-10.0, 10.0)
+
+    def inputs(self, state: th.Tensor, action: th.Tensor, next_state: th.Tensor,
+               done: th.Tensor) -> th.Tensor:
+        """The concatenated input ``(B, in_dim)`` of the selected parts."""
+        parts = []
+        if self.use_state:
+            parts.append(self.norm(state))
+        if self.use_action:
+            parts.append(action)
+        if self.use_next_state:
+            parts.append(self.norm(next_state))
+        if self.use_done:
+            parts.append(done.float().reshape(-1, 1))
+        return th.cat(parts, dim=1)
+
+    def forward(self, state: th.Tensor, action: th.Tensor, next_state: th.Tensor,
+                done: th.Tensor) -> th.Tensor:
+        """Reward ``(B,)`` of ``state (B, obs_dim)``, ``action (B, act_dim)``,
+        ``next_state (B, obs_dim)``, ``done (B,)``."""
+        raise NotImplementedError
+
+
+class BasicRewardNet(RewardNet):
+    """An MLP of the selected inputs: ``r(s, a, s', d)``.
+
+    Args:
+        hidden: hidden layer widths (default ``(256, 256)``).
+        Others: as :class:`RewardNet`.
+    """
+
+    def __init__(self, observation_space, action_space, *, hidden: Sequence[int] = (256, 256),
+                 **kwargs) -> None:
+        super().__init__(observation_space, action_space, **kwargs)
+        self.mlp = mlp(self.in_dim, hidden)
+
+    def forward(self, state, action, next_state, done):
+        return self.mlp(self.inputs(state, action, next_state, done)).squeeze(-1)
+
+
+class ShapedRewardNet(RewardNet):
+    """AIRL's reward ``f = g(s[, a]) + gamma * (1 - done) * h(s') - h(s)``.
+
+    ``g`` reads the state (and the action when ``use_action``); ``h`` is a state potential.
+
+    Args:
+        discount: ``gamma`` of the shaping (use the generator's).
+        hidden: hidden widths of ``g``; ``potential_hidden`` of ``h``.
+        Others: as :class:`RewardNet` (``use_next_state`` / ``use_done`` must be False:
+            ``g`` is a function of ``(s, a)`` only).
+    """
+
+    def __init__(self, observation_space, action_space, *, discount: float = 0.99,
+                 use_action: bool = True, hidden: Sequence[int] = (256, 256),
+                 potential_hidden: Sequence[int] = (256, 256)) -> None:
+        super().__init__(observation_space, action_space, use_state=True, use_action=use_action)
+        self.discount = float(discount)
+        self.base = mlp(self.in_dim, hidden)
+        self.potential = mlp(self.obs_dim, potential_hidden)
+
+    def g(self, state, action):
+        """Base reward ``(B,)``."""
+        return self.base(self.inputs(state, action, state, th.zeros(len(state)))).squeeze(-1)
+
+    def h(self, state):
+        """Potential ``(B,)``."""
+        return self.potential(self.norm(state)).squeeze(-1)
+
+    def forward(self, state, action, next_state, done):
+        not_done = 1.0 - done.float()
+        return self.g(state, action) + self.discount * not_done * self.h(next_state) - self.h(
+            state)
+
+
+# --------------------------------------------------------------------------- log pi
+def policy_log_prob(policy: nn.Module, obs: th.Tensor, acts: th.Tensor) -> th.Tensor:
+    """``log pi(a | s)`` of an SB3 policy: ``obs (B, obs_dim)``, ``acts (B, act_dim)`` -> ``(B,)``.
+
+    Works for ``ActorCriticPolicy`` (PPO) and SAC's policy (squashed Gaussian; actions are
+    scaled to ``[-1, 1]`` and kept just inside it).
+    """
+    if isinstance(policy, ActorCriticPolicy):
+        return policy.get_distribution(obs).log_prob(acts)
+    actor = getattr(policy, "actor", None)
+    if actor is None or not hasattr(actor, "get_action_dist_params"):
+        raise ACILError(f"cannot compute log pi(a|s) for a {type(policy).__name__}; "
+                        "use a PPO or SAC generator")
+    low = th.as_tensor(policy.action_space.low, device=obs.device)
+    high = th.as_tensor(policy.action_space.high, device=obs.device)
+    scaled = (2.0 * (acts - low) / (high - low) - 1.0).clamp(-1 + 1e-6, 1 - 1e-6)
+    mean, log_std, kwargs = actor.get_action_dist_params(obs)
+    dist = actor.action_dist.proba_distribution(mean, log_std, **kwargs)
+    return dist.log_prob(scaled)
+
+
+# --------------------------------------------------------------------------- trainer
+class _StopAtCap(BaseCallback):
+    """Stops an off-policy ``learn`` when the env-step cap is reached."""
+
+    def __init__(self, venv: RewardVecEnvWrapper, cap: int) -> None:
+        super().__init__()
+        self.venv, self.cap = venv, cap
+
+    def _on_step(self) -> bool:
+        return self.venv.env_steps < self.cap
+
+
+class AdversarialTrainer:
+    """Base of GAIL, GAIfO and AIRL: an SB3 generator against a discriminator.
+
+    Args:
+        task: task id or label; the generator acts in its constrained env (projection).
+        demonstrations: expert or surrogate demos (``Dataset``, trajectories, ``Transitions``,
+            an id or a path). Their actions are read only by discriminators that use actions.
+        reward_net: the discriminator's net (default from :meth:`default_reward_net`).
+        gen_algo: ``"ppo"`` (default), ``"sac"``, an SB3 algorithm class, or a built algorithm
+            (its env is replaced by the reward-wrapped one).
+        gen_kwargs: kwargs of the generator class, over :data:`GEN_DEFAULTS`.
+        policy_kwargs: generator policy kwargs (default: net ``[64, 64]`` and an observation
+            normaliser fit on the demos).
+        n_envs: parallel envs (``DummyVecEnv``).
+        gen_train_timesteps: env steps per round (default: PPO ``n_steps * n_envs``, SAC 1000).
+        n_disc_updates_per_round: discriminator steps per round.
+        demo_batch_size: expert samples (and as many generator samples) per discriminator step.
+        disc_lr: discriminator Adam learning rate.
+        gen_replay_buffer_capacity: newest generator transitions the discriminator draws from
+            (default ``gen_train_timesteps``).
+        total_timesteps: cap on env steps (default 50K); never exceeded.
+        eval_every: env steps between evaluations (0: only at the end).
+        eval_episodes: episodes per evaluation.
+        expert_trajectories: demos for ``d_dtw`` at evaluation (default the demonstrations
+            when they are trajectories).
+        log_dir: folder for ``progress.csv``, TensorBoard events, ``evals.csv``,
+            ``best_model.zip`` and ``final_model.zip`` (None: nothing written).
+        log_formats: SB3 logger formats.
+        seed: seeds the envs, generator, discriminator and batches.
+        device: torch device.
+
+    Raises:
+        DatasetError: demos that do not fit the task's spaces.
+        ValueError: bad hyperparameters.
+    """
+
+    #: Whether :meth:`logits_expert_is_high` needs ``log pi(a|s)`` (AIRL).
+    needs_log_prob = False
+
+    def __init__(
+        self,
+        task: str,
+        demonstrations: Any,
+        *,
+        reward_net: RewardNet | None = None,
+        gen_algo: str | type[BaseAlgorithm] | BaseAlgorithm = "ppo",
+        gen_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        n_envs: int = 1,
+        gen_train_timesteps: int | None = None,
+        n_disc_updates_per_round: int = 4,
+        demo_batch_size: int = 256,
+        disc_lr: float = 3e-4,
+        gen_replay_buffer_capacity: int | None = None,
+        total_timesteps: int = DEFAULT_TOTAL_TIMESTEPS,
+        eval_every: int = 5000,
+        eval_episodes: int = DEFAULT_EVAL_EPISODES,
+        expert_trajectories: Any = None,
+        log_dir: str | os.PathLike | None = None,
+        log_formats: Sequence[str] = ("csv", "tensorboard"),
+        seed: int = 0,
+        device: str | th.device = "auto",
+    ) -> None:
+        import acgym
+
+        for name, value in (("n_envs", n_envs), ("n_disc_updates_per_round",
+                                                 n_disc_updates_per_round),
+                            ("demo_batch_size", demo_batch_size),
+                            ("total_timesteps", total_timesteps)):
+            if int(value) < 1:
+                raise ValueError(f"{name} must be >= 1, got {value}")
+        if eval_every < 0:
+            raise ValueError(f"eval_every must be >= 0, got {eval_every}")
+        self.spec = acgym.get_task(task)
+        self.task = self.spec.id
+        self.seed = int(seed)
+        self.device = get_device(device)
+        self.rng = np.random.default_rng(self.seed)
+        th.manual_seed(self.seed)
+        self.total_timesteps = int(total_timesteps)
+        self.eval_every = int(eval_every)
+        self.log_dir = None if log_dir is None else os.fspath(log_dir)
+        self.logger: Logger = make_logger(self.log_dir, log_formats)
+
+        venv = make_vec_env(self.spec.id, n_envs=int(n_envs), seed=self.seed)
+        self.observation_space = venv.observation_space
+        self.action_space = venv.action_space
+        self.demos = as_transitions(demonstrations, self.observation_space, self.action_space)
+        if expert_trajectories is None and not hasattr(demonstrations, "obs"):
+            expert_trajectories = as_trajectories(demonstrations)
+        self.expert_trajectories = expert_trajectories
+        self._demo_t = {k: th.as_tensor(np.asarray(getattr(self.demos, k)),
+                                        dtype=th.float32, device=self.device)
+                        for k in ("obs", "acts", "next_obs", "dones")}
+        self.demo_batch_size = int(demo_batch_size)
+        self.n_disc_updates_per_round = int(n_disc_updates_per_round)
+
+        self.reward_net = (reward_net if reward_net is not None
+                           else self.default_reward_net(self.observation_space,
+                                                        self.action_space))
+        self.reward_net.set_obs_statistics(self.demos.obs)
+        self.reward_net.to(self.device)
+        self.disc_optimizer = th.optim.Adam(self.reward_net.parameters(), lr=disc_lr)
+
+        self.gen_algo = self._make_generator(gen_algo, gen_kwargs, policy_kwargs, venv)
+        if gen_train_timesteps is None:
+            if isinstance(self.gen_algo, OnPolicyAlgorithm):
+                gen_train_timesteps = self.gen_algo.n_steps * self.gen_algo.n_envs
+            else:
+                gen_train_timesteps = 1000
+        self.gen_train_timesteps = int(gen_train_timesteps)
+        if self.gen_train_timesteps < 1:
+            raise ValueError(f"gen_train_timesteps must be >= 1, got {gen_train_timesteps}")
+        capacity = gen_replay_buffer_capacity or self.gen_train_timesteps
+        self.venv_wrapped = RewardVecEnvWrapper(venv, self.reward_fn, buffer_size=capacity)
+        self.gen_algo.set_env(self.venv_wrapped)
+        self.gen_algo.set_logger(self.logger)
+        self.tracker = EvalTracker(self.task, self.expert_trajectories,
+                                   n_episodes=eval_episodes, seed=self.seed,
+                                   log_dir=self.log_dir, logger=self.logger,
+                                   save_best=self._save_best)
+        self.rounds = 0
+        self.disc_history: list[dict[str, float]] = []
+        self._last_eval_step = 0
+
+    # ----------------------------------------------------------------- construction
+    def default_reward_net(self, observation_space, action_space) -> RewardNet:
+        """The discriminator net when none is given (subclasses choose the inputs)."""
+        raise NotImplementedError
+
+    def _make_generator(self, gen_algo, gen_kwargs, policy_kwargs, venv) -> BaseAlgorithm:
+        if isinstance(gen_algo, BaseAlgorithm):
+            return gen_algo
+        if isinstance(gen_algo, str):
+            key = gen_algo.lower()
+            if key not in GENERATORS:
+                raise ValueError(
+                    f"unknown generator {gen_algo!r}; use one of {sorted(GENERATORS)} or an SB3 "
+                    "algorithm class"
+                )
+            cls, defaults = GENERATORS[key], dict(GEN_DEFAULTS[key])
+        elif isinstance(gen_algo, type) and issubclass(gen_algo, BaseAlgorithm):
+            cls, defaults = gen_algo, {}
+            key = next((k for k, c in GENERATORS.items() if issubclass(gen_algo, c)), "")
+            defaults = dict(GEN_DEFAULTS.get(key, {}))
+        else:
+            raise TypeError(f"gen_algo must be 'ppo', 'sac', an SB3 class or an instance, got "
+                            f"{gen_algo!r}")
+        defaults.update(gen_kwargs or {})
+        pk = {"net_arch": [64, 64] if cls is not SAC else [256, 256]}
+        pk.update(normalizer_kwargs(self.demos.obs))
+        pk.update(policy_kwargs or {})
+        return cls("MlpPolicy", venv, policy_kwargs=pk, seed=self.seed, device=self.device,
+                   verbose=0, **defaults)
+
+    # ----------------------------------------------------------------- discriminator
+    def logits_expert_is_high(self, state: th.Tensor, action: th.Tensor,
+                              next_state: th.Tensor, done: th.Tensor,
+                              log_policy_act_prob: th.Tensor | None) -> th.Tensor:
+        """Discriminator logits ``(B,)``, high for expert-like samples (subclasses)."""
+        raise NotImplementedError
+
+    def _learned_reward(self, state, action, next_state, done) -> th.Tensor:
+        """The generator's reward ``(B,)`` (default: ``-log(1 - D) = softplus(logit)``)."""
+        log_pi = None
+        if self.needs_log_prob:
+            log_pi = policy_log_prob(self.gen_algo.policy, state, action)
+        return F.softplus(self.logits_expert_is_high(state, action, next_state, done, log_pi))
+
+    def reward_fn(self, obs: np.ndarray, acts: np.ndarray, next_obs: np.ndarray,
+                  dones: np.ndarray) -> np.ndarray:
+        """The :class:`RewardFn` given to the env wrapper: ``(n, ...)`` -> ``(n,)``."""
+        t = [th.as_tensor(np.asarray(x), dtype=th.float32, device=self.device)
+             for x in (obs, acts, next_obs, dones)]
+        self.reward_net.eval()
+        with th.no_grad():
+            out = self._learned_reward(*t)
+        return out.cpu().numpy()
+
+    def _batch(self, n: int) -> tuple[dict[str, th.Tensor], dict[str, th.Tensor]]:
+        idx = th.as_tensor(self.rng.integers(0, len(self.demos), size=n), device=self.device)
+        expert = {k: v[idx] for k, v in self._demo_t.items()}
+        gen_np = self.venv_wrapped.sample(n, self.rng)
+        gen = {k: th.as_tensor(v, dtype=th.float32, device=self.device)
+               for k, v in gen_np.items()}
+        return expert, gen
+
+    def disc_logits(self, batch: dict[str, th.Tensor]) -> th.Tensor:
+        """Logits ``(B,)`` of a batch dict with ``obs, acts, next_obs, dones``."""
+        log_pi = None
+        if self.needs_log_prob:
+            with th.no_grad():
+                log_pi = policy_log_prob(self.gen_algo.policy, batch["obs"], batch["acts"])
+        return self.logits_expert_is_high(batch["obs"], batch["acts"], batch["next_obs"],
+                                          batch["dones"], log_pi)
+
+    def disc_stats(self, n: int | None = None) -> dict[str, float]:
+        """Discriminator loss and accuracies on a fresh batch, without updating.
+
+        Args:
+            n: expert (and generator) samples (default ``demo_batch_size``).
+        """
+        expert, gen = self._batch(n or self.demo_batch_size)
+        self.reward_net.eval()
+        with th.no_grad():
+            return self._loss_and_stats(expert, gen)[1]
+
+    def _loss_and_stats(self, expert, gen) -> tuple[th.Tensor, dict[str, float]]:
+        le, lg = self.disc_logits(expert), self.disc_logits(gen)
+        logits = th.cat([le, lg])
+        labels = th.cat([th.ones_like(le), th.zeros_like(lg)])
+        loss = F.binary_cross_entropy_with_logits(logits, labels)
+        with th.no_grad():
+            acc_e = float((le > 0).float().mean())
+            acc_g = float((lg < 0).float().mean())
+            stats = {"disc_loss": float(loss.detach()), "disc_acc": (acc_e + acc_g) / 2,
+                     "disc_acc_expert": acc_e, "disc_acc_gen": acc_g,
+                     "disc_entropy": float(F.binary_cross_entropy_with_logits(
+                         logits, th.sigmoid(logits)))}
+        return loss, stats
+
+    def train_disc(self) -> dict[str, float]:
+        """One discriminator Adam step on expert vs newest generator samples.
+
+        Returns:
+            ``disc_loss``, ``disc_acc`` (mean of the two class accuracies),
+            ``disc_acc_expert``, ``disc_acc_gen``, ``disc_entropy`` (before the step).
+        """
+        expert, gen = self._batch(self.demo_batch_size)
+        self.reward_net.train()
+        loss, stats = self._loss_and_stats(expert, gen)
+        self.disc_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.disc_optimizer.step()
+        self.disc_history.append(stats)
+        return stats
+
+    # ----------------------------------------------------------------- generator
+    @property
+    def env_steps(self) -> int:
+        """Env steps taken by the generator so far (evaluation excluded)."""
+        return self.venv_wrapped.env_steps
+
+    def _round_size(self) -> int:
+        remaining = self.total_timesteps - self.env_steps
+        if isinstance(self.gen_algo, OnPolicyAlgorithm):
+            rollout = self.gen_algo.n_steps * self.gen_algo.n_envs
+            size = max(rollout, self.gen_train_timesteps // rollout * rollout)
+            while size > remaining and size > rollout:
+                size -= rollout
+            return size if size <= remaining else 0
+        n_envs = self.gen_algo.n_envs
+        return min(self.gen_train_timesteps, remaining) // n_envs * n_envs
+
+    def train_gen(self, n_steps: int) -> None:
+        """Generator ``learn`` for ``n_steps`` env steps on the current learned reward."""
+        callback = None if isinstance(self.gen_algo, OnPolicyAlgorithm) else _StopAtCap(
+            self.venv_wrapped, self.total_timesteps)
+        # log_interval: the trainer dumps the logger once per round itself
+        self.gen_algo.learn(total_timesteps=n_steps, reset_num_timesteps=False,
+                            callback=callback, progress_bar=False, log_interval=10**9)
+
+    # ----------------------------------------------------------------- protocol
+    def _save_best(self, path: str | None) -> None:
+        if path is not None:
+            self.gen_algo.save(path)
+
+    def evaluate(self) -> dict[str, float]:
+        """Evaluate the generator now (keeps the best checkpoint); returns the summary."""
+        summary, _ = self.tracker.evaluate(self.gen_algo, self.env_steps)
+        self._last_eval_step = self.env_steps
+        return summary
+
+    def train(self, total_timesteps: int | None = None, progress: bool = False
+              ) -> AdversarialTrainer:
+        """Alternate generator and discriminator until the env-step cap.
+
+        Args:
+            total_timesteps: cap on env steps of this trainer (default the constructor's).
+            progress: print one line per round.
+
+        Returns:
+            self.
+        """
+        if total_timesteps is not None:
+            if int(total_timesteps) < 1:
+                raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
+            self.total_timesteps = int(total_timesteps)
+        t0 = time.time()
+        while True:
+            n = self._round_size()
+            if n <= 0:
+                break
+            self.train_gen(n)
+            for _ in range(self.n_disc_updates_per_round):
+                stats = self.train_disc()
+            self.rounds += 1
+            for key, value in stats.items():
+                self.logger.record(f"disc/{key}", value)
+            true = self.venv_wrapped.episode_true_returns[-20:]
+            if true:
+                self.logger.record("rollout/true_ep_rew_mean", float(np.mean(true)))
+            infos = list(self.gen_algo.ep_info_buffer or [])
+            if infos:
+                self.logger.record("rollout/ep_len_mean", float(np.mean([e["l"] for e in infos])))
+            self.logger.record("time/env_steps", self.env_steps)
+            self.logger.record("time/rounds", self.rounds)
+            self.logger.record("time/fps", self.env_steps / max(time.time() - t0, 1e-9))
+            if self.eval_every and self.env_steps - self._last_eval_step >= self.eval_every:
+                self.evaluate()
+            self.logger.dump(self.env_steps)
+            if progress:
+                print(f"round {self.rounds} steps {self.env_steps} disc_loss "
+                      f"{stats['disc_loss']:.3f} acc {stats['disc_acc']:.2f}", flush=True)
+        if self._last_eval_step != self.env_steps or self.tracker.best is None:
+            self.evaluate()
+            self.logger.dump(self.env_steps)
+        if self.log_dir is not None:
+            self.gen_algo.save(os.path.join(self.log_dir, "final_model.zip"))
+        return self
+
+    @property
+    def policy(self):
+        """The generator's SB3 policy."""
+        return self.gen_algo.policy
+
+    def close(self) -> None:
+        """Close the envs and the logger."""
+        self.venv_wrapped.close()
+        self.logger.close()

@@ -1,0 +1,124 @@
+"""baselines.bc: the loss falls, the clone matches the expert, save/load, input errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.policies import ActorCriticPolicy
+
+import acgym.datasets as d
+from acgym.datasets import Trajectory
+from acgym.errors import DatasetError
+from baselines.bc import BC
+from baselines.common import ObsNormalizer
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def maze():
+    return d.load("acil/maze2d-expert-v0")
+
+
+@pytest.fixture(scope="module")
+def trained(maze):
+    """BC on 30 demos for 400 batches (lr 3e-3), its held-out demos and their initial MSE."""
+    bc = BC(maze.observation_space, maze.action_space, maze.trajectories[:30], seed=0, lr=3e-3)
+    held_out = maze.trajectories[80:]
+    init_mse = bc.action_mse(held_out)
+    stats = bc.train(n_batches=400)
+    return bc, stats, held_out, init_mse
+
+
+def test_loss_falls(trained):
+    _, stats, _, _ = trained
+    loss = stats["loss"]
+    assert loss.shape == (400,)
+    assert np.mean(loss[-20:]) < np.mean(loss[:20]) - 1.0
+    assert np.mean(stats["mse"][-20:]) < 0.5 * np.mean(stats["mse"][:20])
+
+
+def test_clone_matches_expert_better_than_at_init(trained):
+    bc, _, held_out, init_mse = trained
+    mse = bc.action_mse(held_out)
+    assert mse < 0.5 * init_mse, (mse, init_mse)
+
+
+def test_save_load_round_trip(trained, maze, tmp_path):
+    bc, _, _, _ = trained
+    path = tmp_path / "sub" / "bc_policy.zip"
+    bc.save(path)
+    obs = maze.trajectories[90].obs
+    expected, _ = bc.policy.predict(obs, deterministic=True)
+    for loaded in (BC.load_policy(path), ActorCriticPolicy.load(str(path), device="cpu")):
+        assert isinstance(loaded.features_extractor, ObsNormalizer)
+        got, _ = loaded.predict(obs, deterministic=True)
+        np.testing.assert_allclose(got, expected, atol=1e-6)
+    # single observation, SB3 style
+    action, _ = loaded.predict(obs[0], deterministic=True)
+    assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)
+
+
+def test_accepts_dataset_trajectories_transitions(maze):
+    trajs = maze.trajectories[:3]
+    sources = {
+        "dataset": d.Dataset(trajs, maze.metadata, maze.observation_space, maze.action_space),
+        "trajectories": trajs,
+        "transitions": d.flatten_trajectories(trajs),
+    }
+    sizes = {k: BC(maze.observation_space, maze.action_space, v).n_demos
+             for k, v in sources.items()}
+    assert len(set(sizes.values())) == 1 and sizes["dataset"] == sum(len(t) for t in trajs)
+
+
+def test_same_seed_same_policy(maze):
+    def run(seed):
+        bc = BC(maze.observation_space, maze.action_space, maze.trajectories[:2], seed=seed,
+                batch_size=64)
+        bc.train(n_batches=5)
+        return bc.policy.parameters_to_vector()
+
+    np.testing.assert_array_equal(run(3), run(3))
+    assert not np.array_equal(run(3), run(4))
+
+
+def test_l2_and_entropy_terms(maze):
+    bc = BC(maze.observation_space, maze.action_space, maze.trajectories[:2], l2_weight=0.5,
+            ent_weight=0.1)
+    obs = torch.as_tensor(bc.transitions.obs[:32], dtype=torch.float32)
+    acts = torch.as_tensor(bc.transitions.acts[:32])
+    loss, terms = bc.loss(obs, acts)
+    sq = sum(float((p.detach() ** 2).sum()) for p in bc.policy.parameters()) / 2
+    assert terms["l2_norm"] == pytest.approx(sq, rel=1e-5)
+    assert terms["l2_loss"] == pytest.approx(0.5 * sq, rel=1e-5)
+    assert terms["ent_loss"] == pytest.approx(-0.1 * terms["entropy"], rel=1e-5)
+    assert float(loss.detach()) == pytest.approx(
+        terms["neglogp"] + terms["ent_loss"] + terms["l2_loss"], rel=1e-5)
+
+
+def test_on_epoch_end_can_stop(maze):
+    bc = BC(maze.observation_space, maze.action_space, maze.trajectories[:2], batch_size=50)
+    calls = []
+    stats = bc.train(n_epochs=10, on_epoch_end=lambda: calls.append(1) or False)
+    assert len(calls) == 1
+    assert len(stats["loss"]) == bc.n_demos // 50
+
+
+def test_errors(maze):
+    obs_space, act_space = maze.observation_space, maze.action_space
+    bc = BC(obs_space, act_space, maze.trajectories[:1])
+    with pytest.raises(ValueError, match="exactly one of n_epochs and n_batches"):
+        bc.train()
+    with pytest.raises(ValueError, match="exactly one of n_epochs and n_batches"):
+        bc.train(n_epochs=1, n_batches=1)
+    bad_obs = Trajectory(obs=np.zeros((3, 4)), acts=np.zeros((2, 2)))
+    with pytest.raises(DatasetError, match=r"observations have shape \(4,\)"):
+        BC(obs_space, act_space, [bad_obs])
+    outside = Trajectory(obs=np.zeros((3, 6)), acts=np.full((2, 2), 1.5))
+    with pytest.raises(DatasetError, match="leave the action space"):
+        BC(obs_space, act_space, [outside])
+    with pytest.raises(DatasetError, match="not found"):
+        BC(obs_space, act_space, "acil/no-such-dataset-v0")
+    with pytest.raises(DatasetError, match="empty"):
+        BC(obs_space, act_space, [])
