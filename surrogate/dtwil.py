@@ -206,7 +206,8 @@ def align_episode(env: gym.Env, controller: AlignmentController, expert: Traject
 
 def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
                         resume: bool = False, progress: bool = True,
-                        max_iterations: int | None = None, log=print) -> DTWILResult:
+                        max_iterations: int | None = None, log=print,
+                        tensorboard: bool = True) -> DTWILResult:
     """Run DTWIL's surrogate generation (Algorithm 1) and checkpoint into ``out_dir``.
 
     Args:
@@ -216,6 +217,9 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
             (its config must match), without it an existing checkpoint is an error.
         max_iterations: stop after this many alignment episodes in this call (for tests and
             for splitting a run); the budget still bounds the total.
+        tensorboard: also log each episode's DTW, return, length, progression and the
+            model's held-out error to TensorBoard under ``out_dir/tb`` (``episodes.csv`` is
+            always written).
 
     Returns:
         the best surrogate per expert trajectory and the run state.
@@ -259,6 +263,11 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
 
         bar = tqdm(total=config.budget, initial=run.env_steps, desc=f"DTWIL {spec.label}",
                    unit="step")
+    writer = None
+    if tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(out / "tb"))
     done_here = 0
     while run.env_steps < config.budget and (max_iterations is None
                                              or done_here < max_iterations):
@@ -297,10 +306,18 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
                             "model_val_mse": report.val_mse, "fit_seconds": t_fit,
                             "align_seconds": time.time() - t0 - t_fit, **summary})
         _checkpoint(out, config, run, model, rollouts, surrogates)
+        if writer is not None:
+            for key in ("dtw", "return", "steps", "t_pg", "model_val_mse"):
+                writer.add_scalar(f"dtwil/{key}", run.history[-1][key], run.env_steps)
+            writer.add_scalar("dtwil/best_dtw_mean", float(np.mean(
+                [v for v in run.best_dtw if np.isfinite(v)])), run.env_steps)
+            writer.flush()
         if bar is not None:
             bar.set_postfix(it=it, dtw=f"{distance:.2f}", ret=f"{summary['return']:.1f}")
     if bar is not None:
         bar.close()
+    if writer is not None:
+        writer.close()
     env.close()
     return DTWILResult(surrogates, list(run.best_dtw), run, config)
 

@@ -228,9 +228,12 @@ def test_surrogate_round_trip_and_constraint_check(shipped, tmp_path):
     bad = d.save_hdf5(
         bad_trajs, tmp_path / "bad.hdf5", meta, observation_space=OBS_SPACE, action_space=ACT_SPACE
     )
-    d.load(bad)  # inside the action space: fine without a checker
+    # inside the action space, but surrogate data is checked against its recorded constraint
+    with pytest.raises(DatasetError, match=r"bad\.hdf5.*violate the constraint.*trajectory 0"):
+        d.load(bad)
     with pytest.raises(DatasetError, match=r"bad\.hdf5.*violate the constraint.*trajectory 0"):
         d.load(bad, constraint_checker=box_checker)
+    d.load(bad, validate=False)  # an explicit opt-out still reads it
     with pytest.raises(DatasetError, match="violate"):
         d.save_hdf5(
             bad_trajs,

@@ -693,6 +693,8 @@ def recorded_constraint_checker(ds: Dataset) -> ConstraintChecker | None:
     from acgym.constraints import from_dict
     from acgym.errors import InvalidConstraintError
 
+    spec = dict(spec)
+    spec.setdefault("act_dim", int(np.prod(ds.action_space.shape)))
     try:
         constraint = from_dict(spec)
     except (InvalidConstraintError, TypeError) as exc:
