@@ -44,7 +44,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from acgym.errors import InvalidActionError
+from acgym.validation import as_action
 
 #: D4RL's ``maze2d-medium`` layout (``1`` = wall, ``0`` = empty), rows from the top (row 0 is the
 #: largest y). Identical to ``gymnasium_robotics.envs.maze.maps.MEDIUM_MAZE``.
@@ -400,16 +400,4 @@ class Maze2dEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @staticmethod
     def _check_action(action: Any) -> np.ndarray:
-        try:
-            act = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InvalidActionError(
-                f"Maze2dEnv action must be a (2,) float array, got {action!r}"
-            ) from exc
-        if act.shape != (2,):
-            raise InvalidActionError(
-                f"Maze2dEnv action must have shape (2,), got shape {act.shape}"
-            )
-        if not np.all(np.isfinite(act)):
-            raise InvalidActionError(f"Maze2dEnv action must be finite, got {act}")
-        return act
+        return as_action(action, 2, "Maze2dEnv")

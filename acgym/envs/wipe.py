@@ -30,7 +30,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from acgym.errors import ACILError, InvalidActionError
+from acgym.errors import ACILError
+from acgym.validation import as_action
 
 #: Action size of Panda + WipingGripper under the default (OSC_POSE arm) composite controller.
 WIPE_ACTION_DIM = 6
@@ -266,19 +267,7 @@ class WipeEnv(gym.Env):
         return self._flat_obs(rs_obs), self._info()
 
     def _check_action(self, action) -> np.ndarray:
-        try:
-            arr = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InvalidActionError(
-                f"WipeEnv expects a numeric action of shape ({WIPE_ACTION_DIM},), got {action!r}"
-            ) from exc
-        if arr.shape != (WIPE_ACTION_DIM,):
-            raise InvalidActionError(
-                f"WipeEnv expects an action of shape ({WIPE_ACTION_DIM},), got shape {arr.shape}"
-            )
-        if not np.all(np.isfinite(arr)):
-            raise InvalidActionError(f"WipeEnv got a non-finite action {arr.tolist()}")
-        return arr
+        return as_action(action, WIPE_ACTION_DIM, "WipeEnv")
 
     def step(self, action):
         """Apply one OSC pose delta for one control step (25 physics substeps at 20 Hz).

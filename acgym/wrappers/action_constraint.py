@@ -9,6 +9,7 @@ import numpy as np
 
 from acgym.constraints import Constraint
 from acgym.errors import ConstraintViolationError, InvalidActionError
+from acgym.validation import as_action
 
 #: slack on the feasibility test before an action counts as infeasible (float32 policy outputs)
 FEASIBILITY_TOL = 1e-8
@@ -87,14 +88,7 @@ class ActionConstraintWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """
         if self._last_obs is None:
             raise gym.error.ResetNeeded("ActionConstraintWrapper: call reset() before step()")
-        raw = np.asarray(action, dtype=np.float64)
-        if raw.shape != (self.constraint.act_dim,):
-            raise InvalidActionError(
-                f"ActionConstraintWrapper expects an action of shape "
-                f"({self.constraint.act_dim},), got {raw.shape}"
-            )
-        if not np.isfinite(raw).all():
-            raise InvalidActionError(f"ActionConstraintWrapper got a non-finite action {raw}")
+        raw = as_action(action, self.constraint.act_dim, "ActionConstraintWrapper")
         obs = self._last_obs if self.constraint.needs_obs else None
         if self.constraint.violation(obs, raw) <= FEASIBILITY_TOL:
             return raw, False, 0.0
