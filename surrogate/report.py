@@ -41,15 +41,19 @@ def evaluate_run(run_dir, experts, n_batches: int = 10_000, episodes: int = 50) 
 
     run_dir = Path(run_dir)
     state = json.loads((run_dir / "dtwil" / "state.json").read_text())
-    task, seed = state["config"]["task"], state["config"]["seed"]
+    from acgym.tasks import get_task
+
+    spec = get_task(state["config"]["task"])
+    task, seed = spec.id, state["config"]["seed"]
     surrogate = datasets.load(run_dir / "surrogate.hdf5")
     env = gym.make(task)
     normalizer = metric_normalizer([t.obs for t in experts])
     out = {"run": str(run_dir), "seed": seed, "task": task,
            "env_steps": state["run"]["env_steps"]}
     sur_returns = np.array([np.sum(t.rews) for t in surrogate.trajectories])
-    out["surrogate_score"] = float(np.mean(sur_returns > 0)) if task.startswith(
-        "ACIL/Maze2d") else float(np.mean(sur_returns))
+    maze = spec.base_id == "ACIL/Maze2d-v0"
+    out["surrogate_score"] = float(np.mean(sur_returns > 0)) if maze else \
+        float(np.mean(sur_returns))
     for name, demos in (("projected_bc", experts), ("dtwil_bc", surrogate.trajectories)):
         policy = _bc_policy(env, demos, seed, n_batches)
         result = evaluate_policy(policy, task, n_episodes=episodes, seed=EVAL_SEED,
