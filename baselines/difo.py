@@ -1,0 +1,174 @@
+"""DIFO (Huang et al., 2024): diffusion imitation from observation, on an SB3 SAC generator.
+
+The discriminator is a conditional DDPM (:class:`~baselines.diffusion.ConditionalDDPM`, cosine
+schedule, 1000 steps, an MLP ``[256, 256, 256]`` with FiLM conditioning) over the next state
+``s'`` given the state ``s`` and a label ``c`` in {agent = 0, expert = 1}; states are
+z-normalised by the experts' statistics. With ``L_c(s, s')`` the denoising loss under label
+``c``, the logit is ``logit_scale * (L_agent - L_expert)`` (high when the expert-conditioned
+model explains the transition better), the loss is
+``mse_weight * E_expert[L_expert] + bce_weight * BCE(logit, label)``, and the generator's reward
+``softplus(logit) = -log(1 - D)`` is recomputed on every replay batch with ``t`` drawn from
+``reward_t_range`` (the authors' 250..750).
+
+Affordability on 2 CPU cores (the authors: 8 env steps, then 8 SAC and 8 discriminator updates,
+about 50-70 ms per env step here): the discriminator takes ``disc_update_steps = 8`` Adam steps
+every ``disc_update_every = 64`` env steps (one eighth of the authors' rate), each on 128 expert
+and 128 learner samples; both labels are evaluated at the *same* ``(t, epsilon)`` in one batched
+pass (common random numbers, a lower-variance logit). The SAC side keeps the authors' cadence
+(8 env steps, 8 updates).
+
+Example:
+    >>> from baselines.difo import DIFO
+    >>> difo = DIFO("M+B", "acil/maze2d-expert-v0", log_dir="runs/difo")   # doctest: +SKIP
+    >>> difo.train()                                                       # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC
+from torch.nn import functional as F
+
+from baselines.cfil import Batch, OffPolicyImitation
+from baselines.common import obs_statistics
+from baselines.diffusion import ConditionalDDPM
+
+AGENT, EXPERT = 0, 1
+
+#: SAC defaults of DIFO's generator (SB3's SAC with the authors' 8-step cadence).
+DIFO_SAC_DEFAULTS: dict[str, Any] = {"learning_rate": 3e-4, "batch_size": 256,
+                                     "learning_starts": 2000, "train_freq": 8,
+                                     "gradient_steps": 8, "tau": 0.005, "gamma": 0.99,
+                                     "buffer_size": 10**6}
+
+
+class DIFO(OffPolicyImitation):
+    """DIFO with an SB3 SAC generator in the task's constrained env.
+
+    Args:
+        task: task id or label.
+        demonstrations: expert or surrogate demos; only their states are used.
+        hidden: denoiser hidden widths (DIFO: ``(256, 256, 256)``).
+        emb_dim: denoiser embedding width (default ``max(32, 4 * obs_dim)``).
+        n_diffusion_steps: DDPM steps ``T`` (DIFO: 1000).
+        logit_scale: ``logit = logit_scale * (L_agent - L_expert)`` (DIFO: 10).
+        mse_weight: weight of ``E_expert[L_expert]``.
+        bce_weight: ``lambda_BCE``.
+        disc_lr: Adam learning rate of the denoiser.
+        disc_update_every: env steps between discriminator updates.
+        disc_update_steps: Adam steps per update.
+        disc_batch_size: expert and learner samples per step.
+        reward_t_range: ``[low, high)`` of the timesteps of the reward's losses.
+        reward_n_samples: ``(t, epsilon)`` draws averaged per reward.
+        Others: as :class:`~baselines.cfil.OffPolicyImitation` (``gen_kwargs`` over
+            :data:`DIFO_SAC_DEFAULTS`).
+    """
+
+    algo_class = SAC
+    algo_defaults = DIFO_SAC_DEFAULTS
+
+    def __init__(self, task: str, demonstrations: Any, *,
+                 hidden: Sequence[int] = (256, 256, 256), emb_dim: int | None = None,
+                 n_diffusion_steps: int = 1000, logit_scale: float = 10.0,
+                 mse_weight: float = 1.0, bce_weight: float = 1.0, disc_lr: float = 3e-4,
+                 disc_update_every: int = 64, disc_update_steps: int = 8,
+                 disc_batch_size: int = 128, reward_t_range: tuple[int, int] = (250, 750),
+                 reward_n_samples: int = 1, **kwargs) -> None:
+        for name, value in (("disc_update_every", disc_update_every),
+                            ("disc_update_steps", disc_update_steps),
+                            ("disc_batch_size", disc_batch_size),
+                            ("reward_n_samples", reward_n_samples)):
+            if int(value) < 1:
+                raise ValueError(f"{name} must be >= 1, got {value}")
+        low, high = (int(v) for v in reward_t_range)
+        if not 0 <= low < high <= int(n_diffusion_steps):
+            raise ValueError(f"reward_t_range must satisfy 0 <= low < high <= "
+                             f"n_diffusion_steps ({n_diffusion_steps}), got {reward_t_range}")
+        if mse_weight < 0 or bce_weight < 0 or not logit_scale > 0:
+            raise ValueError("mse_weight and bce_weight must be >= 0 and logit_scale > 0")
+        super().__init__(task, demonstrations, **kwargs)
+        obs_dim = int(np.prod(self.observation_space.shape))
+        self.ddpm = ConditionalDDPM(obs_dim, obs_dim, hidden, emb_dim,
+                                    n_steps=n_diffusion_steps).to(self.device)
+        mean, std = obs_statistics(self.demos.obs)
+        self._mean = th.as_tensor(mean, dtype=th.float32, device=self.device)
+        self._std = th.as_tensor(std, dtype=th.float32, device=self.device)
+        self.disc_optimizer = th.optim.Adam(self.ddpm.parameters(), lr=disc_lr)
+        self.logit_scale, self.mse_weight, self.bce_weight = (float(logit_scale),
+                                                              float(mse_weight),
+                                                              float(bce_weight))
+        self.disc_update_every, self.disc_update_steps = (int(disc_update_every),
+                                                          int(disc_update_steps))
+        self.disc_batch_size = int(disc_batch_size)
+        self.reward_t_range = (low, high)
+        self.reward_n_samples = int(reward_n_samples)
+        self.disc_history: list[dict[str, float]] = []
+
+    # ----------------------------------------------------------------- discriminator
+    def _norm(self, x: th.Tensor) -> th.Tensor:
+        return ((x - self._mean) / self._std).clamp(-10.0, 10.0)
+
+    def denoising_losses(self, batch: Batch, t_range: tuple[int, int] | None = None
+                         ) -> th.Tensor:
+        """``(2, B)``: ``L_agent`` (row 0) and ``L_expert`` (row 1) of the batch's ``s'`` given
+        ``s``, at shared ``(t, epsilon)``."""
+        return self.ddpm.losses(self._norm(batch["next_obs"]), self._norm(batch["obs"]),
+                                labels=(AGENT, EXPERT), t_range=t_range,
+                                generator=self.torch_gen)
+
+    def logits(self, batch: Batch, t_range: tuple[int, int] | None = None,
+               n_samples: int = 1) -> th.Tensor:
+        """``logit_scale * (L_agent - L_expert)`` averaged over ``n_samples`` draws, ``(B,)``."""
+        out = 0.0
+        for _ in range(int(n_samples)):
+            losses = self.denoising_losses(batch, t_range)
+            out = out + self.logit_scale * (losses[AGENT] - losses[EXPERT])
+        return out / int(n_samples)
+
+    def reward(self, batch: Batch) -> th.Tensor:
+        """``softplus(logit)`` with ``t`` in :attr:`reward_t_range`, ``(B,)``."""
+        return F.softplus(self.logits(batch, self.reward_t_range, self.reward_n_samples))
+
+    def _disc_loss(self, expert: Batch, agent: Batch, t_range: tuple[int, int] | None
+                   ) -> tuple[th.Tensor, dict[str, float]]:
+        le, la = self.denoising_losses(expert, t_range), self.denoising_losses(agent, t_range)
+        mse = le[EXPERT].mean()
+        logit_e = self.logit_scale * (le[AGENT] - le[EXPERT])
+        logit_a = self.logit_scale * (la[AGENT] - la[EXPERT])
+        logits = th.cat([logit_e, logit_a])
+        labels = th.cat([th.ones_like(logit_e), th.zeros_like(logit_a)])
+        bce = F.binary_cross_entropy_with_logits(logits, labels)
+        loss = self.mse_weight * mse + self.bce_weight * bce
+        acc_e, acc_a = float((logit_e > 0).float().mean()), float((logit_a < 0).float().mean())
+        return loss, {"diffusion_loss": float(mse.detach()), "disc_bce": float(bce.detach()),
+                      "disc_acc": (acc_e + acc_a) / 2, "disc_acc_expert": acc_e,
+                      "disc_acc_gen": acc_a}
+
+    def disc_stats(self, n: int = 1000) -> dict[str, float]:
+        """The discriminator's terms on fresh batches (training timesteps), without updating.
+        """
+        with th.no_grad():
+            return self._disc_loss(self.expert_batch(n), self.agent_batch(n), None)[1]
+
+    def train_disc(self, n_steps: int | None = None) -> dict[str, float]:
+        """Adam steps of the denoiser; returns the last step's terms."""
+        stats: dict[str, float] = {}
+        self.ddpm.train()
+        for _ in range(self.disc_update_steps if n_steps is None else int(n_steps)):
+            loss, stats = self._disc_loss(self.expert_batch(self.disc_batch_size),
+                                          self.agent_batch(self.disc_batch_size), None)
+            self.disc_optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.disc_optimizer.step()
+        self.ddpm.eval()
+        self.disc_history.append(stats)
+        return stats
+
+    def on_step(self, step: int) -> dict[str, float] | None:
+        if step % self.disc_update_every == 0 and self.buffer.size() > 0:
+            return self.train_disc()
+        return None

@@ -1,0 +1,675 @@
+"""SAIL (Liu et al., 2020): state alignment imitation learning, in its observation-only form.
+
+Two alignments, both on states z-normalised by the experts' statistics:
+
+* **Local**: a beta-VAE ``g(s)`` trained on expert ``(s, s')`` predicts the expert's next state;
+  an inverse dynamics model ``h(s, s')`` (:class:`~baselines.bco.InverseDynamicsModel`), refit
+  on the learner's *own* transitions (applied, projected actions), turns it into a policy prior
+  ``N(h(s, g(s)), sigma_p^2)``.
+* **Global**: a WGAN-GP critic ``f(s)`` separates expert states from the learner's; the reward
+  is ``reward_scale * (f(s') - mean_{s_e} f(s_e))`` (the expert mean cached per critic update).
+
+The generator is SB3 PPO (:class:`SAILPPO`) whose policy loss is mostly the scaled KL to the prior
+plus a small clipped-surrogate term (``ppo_coef``). Before PPO starts the learner takes
+``random_steps`` uniformly random actions (the IDM's first data), fits the IDM, and pretrains the
+policy mean on the prior (SAIL's ``pretrain_policy``); the policy is then frozen (value function
+only) for the first ``freeze_policy_steps`` PPO steps. Both warm-ups are scaled to the budget
+(4% each by default; SAIL's code freezes for 20 x 2048 steps). The authors' code pretrains ``h``
+on expert actions; here ``h`` never sees them, so SAIL learns from observations only.
+
+The best checkpoint is a PPO save: ``PPO.load("best_model.zip")`` restores the policy (with its
+observation normaliser) and nothing else is needed to run it.
+
+Example:
+    >>> from baselines.sail import SAIL
+    >>> sail = SAIL("M+B", "acil/maze2d-expert-v0", log_dir="runs/sail")   # doctest: +SKIP
+    >>> sail.train()                                                       # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.utils import get_device
+from torch import nn
+from torch.nn import functional as F
+
+from acgym.errors import ACILError
+from baselines.adversarial.common import RewardVecEnvWrapper, mlp
+from baselines.bco import InverseDynamicsModel
+from baselines.common import as_trajectories, as_transitions, normalizer_kwargs, obs_statistics
+from baselines.protocol import (
+    DEFAULT_EVAL_EPISODES,
+    DEFAULT_TOTAL_TIMESTEPS,
+    EvalTracker,
+    make_logger,
+)
+
+#: PPO defaults of the SAIL generator (SAIL's code: 2048-step batches, minibatch 128, 10 epochs).
+SAIL_PPO_DEFAULTS: dict[str, Any] = {"n_steps": 1024, "batch_size": 128, "n_epochs": 10,
+                                     "learning_rate": 3e-4, "gamma": 0.99, "gae_lambda": 0.95,
+                                     "ent_coef": 0.0, "clip_range": 0.2}
+
+
+# --------------------------------------------------------------------------- helpers
+def gradient_penalty(fn: Callable[[th.Tensor], th.Tensor], real: th.Tensor, fake: th.Tensor,
+                     generator: th.Generator | None = None) -> th.Tensor:
+    """WGAN-GP penalty ``E[(||grad_x fn(x)|| - 1)^2]`` on random interpolates.
+
+    Args:
+        fn: ``(B, D) -> (B,)`` (or ``(B, 1)``).
+        real: ``(B, D)``; fake: ``(B, D)`` (same shape).
+        generator: torch generator of the interpolation weights.
+    """
+    alpha = th.rand(len(real), 1, generator=generator).to(real.device)
+    x = (alpha * real + (1.0 - alpha) * fake).detach().requires_grad_(True)
+    out = fn(x)
+    grad = th.autograd.grad(out.sum(), x, create_graph=True)[0]
+    return ((grad.norm(2, dim=1) - 1.0) ** 2).mean()
+
+
+class NextStateVAE(nn.Module):
+    """SAIL's state-predictive beta-VAE ``g(s) -> s'``.
+
+    The encoder reads ``(s - mean) / std``; the decoder predicts the normalised *step*
+    ``(s' - s - dmean) / dstd`` (SAIL's decoder outputs ``s'`` itself; predicting the step keeps
+    small per-step motions, such as the maze's, above the reconstruction error).
+    :meth:`forward` decodes the latent mean.
+
+    Args:
+        obs_dim: observation size.
+        hidden: width of every hidden layer (encoder 3 layers, decoder 2; SAIL: 128).
+        latent_dim: latent size (SAIL: 128).
+    """
+
+    def __init__(self, obs_dim: int, hidden: int = 128, latent_dim: int = 128) -> None:
+        super().__init__()
+        self.latent_dim = int(latent_dim)
+        self.encoder = mlp(obs_dim, [hidden] * 3, 2 * self.latent_dim)
+        self.decoder = mlp(self.latent_dim, [hidden] * 2, obs_dim)
+        for name in ("s_mean", "d_mean"):
+            self.register_buffer(name, th.zeros(obs_dim))
+        for name in ("s_std", "d_std"):
+            self.register_buffer(name, th.ones(obs_dim))
+
+    def set_statistics(self, obs: np.ndarray, next_obs: np.ndarray) -> None:
+        """Normalise by ``obs (N, obs_dim)`` and the steps ``next_obs - obs``."""
+        sm, ss = obs_statistics(obs, min_std=1e-3)
+        dm, ds = obs_statistics(np.asarray(next_obs) - np.asarray(obs), min_std=1e-4)
+        for name, value in (("s_mean", sm), ("s_std", ss), ("d_mean", dm), ("d_std", ds)):
+            getattr(self, name).copy_(th.as_tensor(value))
+
+    def encode(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """``obs (B, obs_dim)`` -> latent mean and log-std, each ``(B, latent_dim)``."""
+        z = ((obs - self.s_mean) / self.s_std).clamp(-10, 10)
+        mu, log_std = self.encoder(z).chunk(2, dim=1)
+        return mu, log_std.clamp(-20.0, 0.5)
+
+    def decode_step(self, latent: th.Tensor) -> th.Tensor:
+        """Latent ``(B, latent_dim)`` -> normalised step ``(B, obs_dim)``."""
+        return self.decoder(latent)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        """Predicted next state ``(B, obs_dim)`` of ``obs (B, obs_dim)`` (latent mean)."""
+        mu, _ = self.encode(obs)
+        return obs + self.decode_step(mu) * self.d_std + self.d_mean
+
+    def loss(self, obs: th.Tensor, next_obs: th.Tensor, beta: float,
+             generator: th.Generator | None = None) -> tuple[th.Tensor, th.Tensor]:
+        """``(recon + beta * KL, recon)`` of a batch; ``recon`` is the mean squared error of the
+        normalised step (sampled latent)."""
+        mu, log_std = self.encode(obs)
+        std = log_std.exp()
+        eps = th.randn(mu.shape, generator=generator).to(mu.device)
+        pred = self.decode_step(mu + eps * std)
+        target = (next_obs - obs - self.d_mean) / self.d_std
+        recon = F.mse_loss(pred, target)
+        kl = 0.5 * th.mean(mu ** 2 + std ** 2 - 2.0 * log_std - 1.0)
+        return recon + beta * kl, recon
+
+    def step_error(self, obs: th.Tensor, next_obs: th.Tensor) -> float:
+        """Mean squared error of the normalised step predicted by :meth:`forward`."""
+        with th.no_grad():
+            pred = (self(obs) - next_obs) / self.d_std
+        return float(th.mean(pred ** 2))
+
+
+class StateCritic(nn.Module):
+    """The WGAN critic ``f(s)``: an MLP on ``(s - mean) / std`` (expert statistics).
+
+    Args:
+        obs_dim: observation size.
+        hidden: hidden widths (SAIL: ``(256, 256, 256)``).
+    """
+
+    def __init__(self, obs_dim: int, hidden: Sequence[int] = (256, 256, 256)) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim, hidden, 1)
+        self.register_buffer("mean", th.zeros(obs_dim))
+        self.register_buffer("std", th.ones(obs_dim))
+
+    def set_statistics(self, obs: np.ndarray) -> None:
+        """Normalise by the mean / std of ``obs (N, obs_dim)``."""
+        mean, std = obs_statistics(obs)
+        self.mean.copy_(th.as_tensor(mean))
+        self.std.copy_(th.as_tensor(std))
+
+    def normalise(self, obs: th.Tensor) -> th.Tensor:
+        """``(B, obs_dim)`` -> normalised, clipped to ``[-10, 10]``."""
+        return ((obs - self.mean) / self.std).clamp(-10, 10)
+
+    def forward_normalised(self, z: th.Tensor) -> th.Tensor:
+        """``f`` of normalised states ``z (B, obs_dim)`` -> ``(B,)``."""
+        return self.net(z).squeeze(-1)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        """``f(s)`` of raw states ``obs (B, obs_dim)`` -> ``(B,)``."""
+        return self.forward_normalised(self.normalise(obs))
+
+
+class _AgentData(RewardVecEnvWrapper):
+    """:class:`RewardVecEnvWrapper` that also hands out its newest transitions (in order)."""
+
+    def newest(self, n: int) -> dict[str, np.ndarray]:
+        """The newest ``min(n, buffered)`` transitions (``obs, acts, next_obs, dones``)."""
+        n = min(int(n), self.n_buffered)
+        if n == 0:
+            raise ACILError("no learner transitions collected yet")
+        idx = (self._pos - n + np.arange(n)) % self.buffer_size
+        return {k: v[idx] for k, v in self._buf.items()}
+
+    def everything(self) -> dict[str, np.ndarray]:
+        """Every buffered transition (``obs, acts, next_obs, dones``)."""
+        return self.newest(self.n_buffered)
+
+
+# --------------------------------------------------------------------------- generator
+class SAILPPO(PPO):
+    """SB3 PPO with SAIL's policy loss.
+
+    Per minibatch::
+
+        loss = prior_loss + ppo_coef * clipped_surrogate + vf_coef * value_loss
+        prior_loss = mean_B sum_A [ sigma^2 + (mu - mu_p(s))^2 - 2 sigma_p^2 log sigma ]
+                   = 2 sigma_p^2 KL(N(mu, sigma^2) || N(mu_p, sigma_p^2)) + const
+
+    (SAIL's ``meta_ppo_step`` with ``lam2 = 2 sigma_p^2``, ``lam1 = ppo_coef``), where ``mu_p``
+    is :attr:`prior_mean_fn` (set by :class:`SAIL`; plain PPO while it is None). With
+    :attr:`freeze_policy` only the value function learns. Saved and loaded as any PPO
+    (``PPO.load`` restores the policy; the prior is not saved).
+
+    Args:
+        prior_std: ``sigma_p`` in action units (default ``sqrt(0.005)``, SAIL's ``lam2=0.01``).
+        ppo_coef: weight of the clipped surrogate (SAIL: 0.001).
+        Others: as SB3 ``PPO``.
+    """
+
+    def __init__(self, *args, prior_std: float = math.sqrt(0.005), ppo_coef: float = 1e-3,
+                 **kwargs) -> None:
+        if not prior_std > 0:
+            raise ValueError(f"prior_std must be > 0, got {prior_std}")
+        if ppo_coef < 0:
+            raise ValueError(f"ppo_coef must be >= 0, got {ppo_coef}")
+        self.prior_std = float(prior_std)
+        self.ppo_coef = float(ppo_coef)
+        self.prior_mean_fn: Callable[[th.Tensor], th.Tensor] | None = None
+        self.freeze_policy = False
+        super().__init__(*args, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "prior_mean_fn"]
+
+    def train(self) -> None:
+        """One PPO update on the rollout buffer with SAIL's loss."""
+        if self.prior_mean_fn is None and not self.freeze_policy:
+            return super().train()
+        policy = self.policy
+        policy.set_training_mode(True)
+        self._update_learning_rate(policy.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)
+        two_var = 2.0 * self.prior_std ** 2
+        logs: dict[str, list[float]] = {"value_loss": [], "prior_loss": [], "surrogate": [],
+                                        "prior_mse": [], "std": []}
+        for _ in range(self.n_epochs):
+            for data in self.rollout_buffer.get(self.batch_size):
+                obs = data.observations
+                features = policy.extract_features(obs)
+                latent_pi, latent_vf = policy.mlp_extractor(features)
+                values = policy.value_net(latent_vf).flatten()
+                value_loss = F.mse_loss(data.returns, values)
+                loss = self.vf_coef * value_loss
+                if not self.freeze_policy:
+                    dist = policy._get_action_dist_from_latent(latent_pi)
+                    log_prob = dist.log_prob(data.actions)
+                    adv = data.advantages
+                    if self.normalize_advantage and len(adv) > 1:
+                        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                    ratio = th.exp(log_prob - data.old_log_prob)
+                    surrogate = -th.min(adv * ratio,
+                                        adv * th.clamp(ratio, 1 - clip_range, 1 + clip_range)
+                                        ).mean()
+                    mean, std = dist.distribution.mean, dist.distribution.stddev
+                    with th.no_grad():
+                        prior_mu = self.prior_mean_fn(obs)
+                    sq = (mean - prior_mu) ** 2
+                    prior_loss = (std ** 2 + sq - two_var * th.log(std)).sum(-1).mean()
+                    loss = loss + prior_loss + self.ppo_coef * surrogate
+                    logs["prior_loss"].append(float(prior_loss.detach()))
+                    logs["surrogate"].append(float(surrogate.detach()))
+                    logs["prior_mse"].append(float(sq.mean().detach()))
+                    logs["std"].append(float(std.mean().detach()))
+                logs["value_loss"].append(float(value_loss.detach()))
+                policy.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                th.nn.utils.clip_grad_norm_(policy.parameters(), self.max_grad_norm)
+                policy.optimizer.step()
+        self._n_updates += self.n_epochs
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/value_loss", float(np.mean(logs["value_loss"])))
+        self.logger.record("train/policy_frozen", float(self.freeze_policy))
+        for key in ("prior_loss", "surrogate", "prior_mse", "std"):
+            if logs[key]:
+                self.logger.record(f"sail/{key}", float(np.mean(logs[key])))
+        return None
+
+
+# --------------------------------------------------------------------------- learner
+class SAIL:
+    """SAIL from observations with an SB3 PPO generator in the task's constrained env.
+
+    Args:
+        task: task id or label (its constrained env, projection mode).
+        demonstrations: expert or surrogate demos; only their states are used.
+        gen_kwargs: :class:`SAILPPO` kwargs over :data:`SAIL_PPO_DEFAULTS`.
+        policy_kwargs: PPO policy kwargs (default ``[64, 64]`` Tanh, the demo-statistics
+            observation normaliser, ``log_std_init = log(prior_std)``).
+        n_envs: parallel envs.
+        prior_std: ``sigma_p`` of the policy prior (action units).
+        ppo_coef: weight of PPO's clipped surrogate in the policy loss.
+        random_steps: uniformly random env steps before PPO (IDM warm-up; default 4% of the
+            budget).
+        freeze_policy_steps: PPO env steps with the policy frozen (default 4% of the budget,
+            at least one rollout).
+        vae_hidden, vae_latent, vae_beta: the beta-VAE (SAIL: 128, 128, 0.005).
+        vae_steps, vae_lr: its Adam steps (batch ``batch_size``) and learning rate.
+        idm_hidden, idm_lr: the IDM.
+        idm_warmup_steps: IDM Adam steps after the random warm-up.
+        idm_steps: IDM Adam steps after every PPO iteration, on all the learner's data.
+        pretrain_policy_steps: Adam steps regressing the policy mean on the prior (expert
+            states) after the warm-up.
+        critic_hidden, critic_lr, critic_betas: the WGAN critic and its Adam.
+        critic_steps: critic steps per PPO iteration (SAIL: 30).
+        gp_coef: gradient-penalty weight (SAIL: 1).
+        reward_scale: the reward's coefficient (SAIL: 0.1).
+        batch_size: batch of the VAE, IDM and policy pretraining steps.
+        total_timesteps: env-step cap (default 50K); never exceeded (PPO in whole rollouts).
+        eval_every: env steps between evaluations (0: only at the end).
+        eval_episodes: episodes per evaluation.
+        expert_trajectories: demos for ``d_dtw`` (default the demonstrations).
+        log_dir: folder for ``progress.csv``, TensorBoard, ``evals.csv``, ``best_model.zip``,
+            ``final_model.zip``.
+        log_formats: SB3 logger formats.
+        seed: seeds the env, nets and batches.
+        device: torch device.
+
+    Raises:
+        DatasetError: demos that do not fit the task.
+        ValueError: bad hyperparameters.
+    """
+
+    def __init__(
+        self,
+        task: str,
+        demonstrations: Any,
+        *,
+        gen_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        n_envs: int = 1,
+        prior_std: float = math.sqrt(0.005),
+        ppo_coef: float = 1e-3,
+        random_steps: int | None = None,
+        freeze_policy_steps: int | None = None,
+        vae_hidden: int = 128,
+        vae_latent: int = 128,
+        vae_beta: float = 0.005,
+        vae_steps: int = 3000,
+        vae_lr: float = 1e-3,
+        idm_hidden: Sequence[int] = (256, 256),
+        idm_lr: float = 1e-3,
+        idm_warmup_steps: int = 1000,
+        idm_steps: int = 200,
+        pretrain_policy_steps: int = 1000,
+        critic_hidden: Sequence[int] = (256, 256, 256),
+        critic_lr: float = 3e-4,
+        critic_betas: tuple[float, float] = (0.5, 0.99),
+        critic_steps: int = 30,
+        gp_coef: float = 1.0,
+        reward_scale: float = 0.1,
+        batch_size: int = 256,
+        total_timesteps: int = DEFAULT_TOTAL_TIMESTEPS,
+        eval_every: int = 5000,
+        eval_episodes: int = DEFAULT_EVAL_EPISODES,
+        expert_trajectories: Any = None,
+        log_dir: str | os.PathLike | None = None,
+        log_formats: Sequence[str] = ("csv", "tensorboard"),
+        seed: int = 0,
+        device: str | th.device = "auto",
+    ) -> None:
+        import acgym
+
+        for name, value in (("n_envs", n_envs), ("total_timesteps", total_timesteps),
+                            ("batch_size", batch_size)):
+            if int(value) < 1:
+                raise ValueError(f"{name} must be >= 1, got {value}")
+        for name, value in (("vae_steps", vae_steps), ("idm_warmup_steps", idm_warmup_steps),
+                            ("idm_steps", idm_steps), ("critic_steps", critic_steps),
+                            ("pretrain_policy_steps", pretrain_policy_steps),
+                            ("eval_every", eval_every)):
+            if int(value) < 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
+        if not prior_std > 0:
+            raise ValueError(f"prior_std must be > 0, got {prior_std}")
+        if gp_coef < 0 or vae_beta < 0:
+            raise ValueError(f"gp_coef and vae_beta must be >= 0, got {gp_coef}, {vae_beta}")
+        self.spec = acgym.get_task(task)
+        self.task = self.spec.id
+        self.seed = int(seed)
+        self.device = get_device(device)
+        self.rng = np.random.default_rng(self.seed)
+        th.manual_seed(self.seed)
+        self.torch_gen = th.Generator().manual_seed(self.seed)
+        self.total_timesteps = int(total_timesteps)
+        self.eval_every = int(eval_every)
+        self.log_dir = None if log_dir is None else os.fspath(log_dir)
+        self.logger = make_logger(self.log_dir, log_formats)
+
+        venv = make_vec_env(self.spec.id, n_envs=int(n_envs), seed=self.seed)
+        self.observation_space, self.action_space = venv.observation_space, venv.action_space
+        self.demos = as_transitions(demonstrations, self.observation_space, self.action_space,
+                                    check_action_bounds=False)
+        if expert_trajectories is None and not hasattr(demonstrations, "obs"):
+            expert_trajectories = as_trajectories(demonstrations)
+        self.expert_trajectories = expert_trajectories
+        self._e_obs = th.as_tensor(np.asarray(self.demos.obs), dtype=th.float32,
+                                   device=self.device)
+        self._e_next = th.as_tensor(np.asarray(self.demos.next_obs), dtype=th.float32,
+                                    device=self.device)
+        obs_dim = int(np.prod(self.observation_space.shape))
+
+        self.vae = NextStateVAE(obs_dim, vae_hidden, vae_latent).to(self.device)
+        self.vae.set_statistics(self.demos.obs, self.demos.next_obs)
+        self.vae_optimizer = th.optim.Adam(self.vae.parameters(), lr=vae_lr)
+        self.vae_beta, self.vae_steps = float(vae_beta), int(vae_steps)
+        self.idm = InverseDynamicsModel(self.observation_space, self.action_space,
+                                        idm_hidden).to(self.device)
+        self.idm_optimizer = th.optim.Adam(self.idm.parameters(), lr=idm_lr)
+        self.idm_warmup_steps, self.idm_steps = int(idm_warmup_steps), int(idm_steps)
+        self.critic = StateCritic(obs_dim, critic_hidden).to(self.device)
+        self.critic.set_statistics(self.demos.obs)
+        self.critic_optimizer = th.optim.Adam(self.critic.parameters(), lr=critic_lr,
+                                              betas=tuple(critic_betas))
+        self.critic_steps, self.gp_coef = int(critic_steps), float(gp_coef)
+        self.reward_scale = float(reward_scale)
+        self.batch_size = int(batch_size)
+        self.pretrain_policy_steps = int(pretrain_policy_steps)
+        self._expert_f_mean: float | None = None  # None: critic untrained, reward 0
+
+        kwargs = dict(SAIL_PPO_DEFAULTS)
+        kwargs.update(gen_kwargs or {})
+        pk: dict[str, Any] = {"net_arch": [64, 64], "log_std_init": math.log(prior_std)}
+        pk.update(normalizer_kwargs(self.demos.obs))
+        pk.update(policy_kwargs or {})
+        self.agent = _AgentData(venv, self.reward_fn, buffer_size=self.total_timesteps)
+        self.ppo = SAILPPO("MlpPolicy", self.agent, policy_kwargs=pk, seed=self.seed,
+                           device=self.device, verbose=0, prior_std=prior_std,
+                           ppo_coef=ppo_coef, **kwargs)
+        self.ppo.set_logger(self.logger)
+        self.rollout = int(self.ppo.n_steps * self.ppo.n_envs)
+        self.random_steps = (int(0.04 * self.total_timesteps) if random_steps is None
+                             else int(random_steps))
+        self.freeze_policy_steps = (max(self.rollout, int(0.04 * self.total_timesteps))
+                                    if freeze_policy_steps is None else int(freeze_policy_steps))
+        if self.random_steps < 0 or self.freeze_policy_steps < 0:
+            raise ValueError("random_steps and freeze_policy_steps must be >= 0")
+        self.tracker = EvalTracker(self.task, self.expert_trajectories,
+                                   n_episodes=eval_episodes, seed=self.seed,
+                                   log_dir=self.log_dir, logger=self.logger,
+                                   save_best=self._save_best)
+        self.iterations = 0
+        self.warmed_up = False
+        self._last_eval_step = 0
+        self.history: dict[str, list[dict[str, float]]] = {"vae": [], "idm": [], "critic": []}
+
+    # ----------------------------------------------------------------- reward and prior
+    def reward_fn(self, obs: np.ndarray, acts: np.ndarray, next_obs: np.ndarray,
+                  dones: np.ndarray) -> np.ndarray:
+        """``reward_scale * (f(s') - mean_e f)`` for ``(n, ...)`` arrays -> ``(n,)`` (zeros
+        before the critic's first update)."""
+        if self._expert_f_mean is None:
+            return np.zeros(len(obs), dtype=np.float32)
+        with th.no_grad():
+            f = self.critic(th.as_tensor(next_obs, dtype=th.float32, device=self.device))
+        return (self.reward_scale * (f.cpu().numpy() - self._expert_f_mean)).astype(np.float32)
+
+    def prior_mean(self, obs: th.Tensor) -> th.Tensor:
+        """``h(s, g(s))`` of ``obs (B, obs_dim)`` -> ``(B, act_dim)`` (no gradient)."""
+        obs = obs.float()
+        with th.no_grad():
+            return self.idm(obs, self.vae(obs))
+
+    # ----------------------------------------------------------------- models
+    def _expert_batch(self, n: int) -> tuple[th.Tensor, th.Tensor]:
+        idx = th.randint(0, len(self._e_obs), (n,), generator=self.torch_gen).to(self.device)
+        return self._e_obs[idx], self._e_next[idx]
+
+    def fit_vae(self, n_steps: int | None = None) -> dict[str, float]:
+        """Adam steps of the beta-VAE on expert ``(s, s')``; returns the step errors (MSE of
+        the normalised step, latent mean) on all expert pairs before and after."""
+        before = self.vae.step_error(self._e_obs, self._e_next)
+        self.vae.train()
+        for _ in range(self.vae_steps if n_steps is None else int(n_steps)):
+            s, s2 = self._expert_batch(self.batch_size)
+            loss, _ = self.vae.loss(s, s2, self.vae_beta, self.torch_gen)
+            self.vae_optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.vae_optimizer.step()
+        self.vae.eval()
+        stats = {"vae_error_before": before,
+                 "vae_error": self.vae.step_error(self._e_obs, self._e_next)}
+        self.history["vae"].append(stats)
+        return stats
+
+    def idm_error(self, data: dict[str, np.ndarray] | None = None) -> float:
+        """IDM mean squared error on the learner's transitions (default all of them)."""
+        data = data or self.agent.everything()
+        t = [th.as_tensor(data[k], dtype=th.float32, device=self.device)
+             for k in ("obs", "next_obs", "acts")]
+        with th.no_grad():
+            return float(th.mean((self.idm(t[0], t[1]) - t[2]) ** 2))
+
+    def fit_idm(self, n_steps: int | None = None) -> dict[str, float]:
+        """Refit the IDM (warm start) on all the learner's transitions (applied actions)."""
+        data = self.agent.everything()
+        self.idm.set_statistics(data["obs"], data["next_obs"])
+        before = self.idm_error(data)
+        obs, nxt, acts = (th.as_tensor(data[k], dtype=th.float32, device=self.device)
+                          for k in ("obs", "next_obs", "acts"))
+        self.idm.train()
+        for _ in range(self.idm_steps if n_steps is None else int(n_steps)):
+            idx = th.randint(0, len(obs), (min(self.batch_size, len(obs)),),
+                             generator=self.torch_gen).to(self.device)
+            loss = th.mean((self.idm(obs[idx], nxt[idx]) - acts[idx]) ** 2)
+            self.idm_optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.idm_optimizer.step()
+        self.idm.eval()
+        stats = {"idm_error_before": before, "idm_error": self.idm_error(data),
+                 "idm_samples": float(len(obs))}
+        self.history["idm"].append(stats)
+        return stats
+
+    def critic_gap(self, agent_obs: np.ndarray | None = None) -> float:
+        """``mean f(expert states) - mean f(agent states)`` (the critic's Wasserstein
+        estimate; default agent states: the newest rollout)."""
+        if agent_obs is None:
+            agent_obs = self.agent.newest(self.rollout)["next_obs"]
+        with th.no_grad():
+            fa = self.critic(th.as_tensor(agent_obs, dtype=th.float32, device=self.device))
+            fe = self.critic(self._e_obs)
+        return float(fe.mean() - fa.mean())
+
+    def train_critic(self, n_steps: int | None = None) -> dict[str, float]:
+        """WGAN-GP steps on expert states vs the newest rollout's states; caches the expert
+        mean of ``f`` for the reward. Returns the gap before/after and the last loss."""
+        agent = th.as_tensor(self.agent.newest(self.rollout)["next_obs"], dtype=th.float32,
+                             device=self.device)
+        before = self.critic_gap(agent.cpu().numpy())
+        za = self.critic.normalise(agent)
+        loss = th.zeros(())
+        self.critic.train()
+        for _ in range(self.critic_steps if n_steps is None else int(n_steps)):
+            ze = self.critic.normalise(self._expert_batch(len(za))[0])
+            loss = (self.critic.forward_normalised(za).mean()
+                    - self.critic.forward_normalised(ze).mean())
+            if self.gp_coef > 0:
+                loss = loss + self.gp_coef * gradient_penalty(self.critic.forward_normalised,
+                                                              ze, za, self.torch_gen)
+            self.critic_optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.critic_optimizer.step()
+        self.critic.eval()
+        with th.no_grad():
+            self._expert_f_mean = float(self.critic(self._e_obs).mean())
+        stats = {"critic_gap_before": before, "critic_gap": self.critic_gap(agent.cpu().numpy()),
+                 "critic_loss": float(loss.detach())}
+        self.history["critic"].append(stats)
+        return stats
+
+    def pretrain_policy(self, n_steps: int | None = None, lr: float = 1e-3) -> float:
+        """Regress the policy mean on the prior ``h(s_e, g(s_e))`` at expert states (SAIL's
+        ``pretrain_policy``); returns the final mean squared error."""
+        policy = self.ppo.policy
+        params = [p for n, p in policy.named_parameters()
+                  if not n.startswith(("value_net", "mlp_extractor.value_net", "log_std"))]
+        opt = th.optim.Adam(params, lr=lr)
+        loss = th.zeros(())
+        policy.set_training_mode(True)
+        for _ in range(self.pretrain_policy_steps if n_steps is None else int(n_steps)):
+            s, _ = self._expert_batch(self.batch_size)
+            mean = policy.get_distribution(s).distribution.mean
+            loss = F.mse_loss(mean, self.prior_mean(s))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        policy.set_training_mode(False)
+        return float(loss.detach())
+
+    def collect_random(self, n_steps: int) -> int:
+        """``n_steps`` env steps (capped by the budget) of uniformly random actions; returns the
+        steps taken."""
+        n_envs = self.agent.num_envs
+        n = min(int(n_steps), self.total_timesteps - self.env_steps) // n_envs
+        if n <= 0:
+            return 0
+        self.agent.reset()
+        low, high = self.action_space.low, self.action_space.high
+        for _ in range(n):
+            acts = self.rng.uniform(low, high, size=(n_envs, *self.action_space.shape))
+            self.agent.step(acts.astype(np.float32))
+        return n * n_envs
+
+    def warm_up(self) -> dict[str, float]:
+        """VAE fit, random steps, IDM fit, policy pretraining (once)."""
+        stats = dict(self.fit_vae())
+        if self.collect_random(self.random_steps) > 0:
+            stats.update(self.fit_idm(self.idm_warmup_steps))
+            self.ppo.prior_mean_fn = self.prior_mean
+            stats["pretrain_mse"] = self.pretrain_policy()
+        self.warmed_up = True
+        return stats
+
+    # ----------------------------------------------------------------- protocol
+    @property
+    def env_steps(self) -> int:
+        """Env steps taken so far (random warm-up and PPO; evaluation excluded)."""
+        return self.agent.env_steps
+
+    @property
+    def policy(self):
+        """The PPO policy (an SB3 ``ActorCriticPolicy``)."""
+        return self.ppo.policy
+
+    def _save_best(self, path: str | None) -> None:
+        if path is not None:
+            self.ppo.save(path)
+
+    def evaluate(self) -> dict[str, float]:
+        """Evaluate the policy now (keeps the best checkpoint); returns the summary."""
+        summary, _ = self.tracker.evaluate(self.ppo, self.env_steps)
+        self._last_eval_step = self.env_steps
+        return summary
+
+    def step(self) -> dict[str, float]:
+        """One SAIL iteration: a PPO rollout and update, IDM refit, critic update."""
+        ppo_steps = self.env_steps - min(self.random_steps, self.env_steps)
+        self.ppo.freeze_policy = ppo_steps < self.freeze_policy_steps
+        self.ppo.learn(total_timesteps=self.rollout, reset_num_timesteps=False,
+                       progress_bar=False, log_interval=10**9)
+        stats = {**self.fit_idm(), **self.train_critic()}
+        if self.ppo.prior_mean_fn is None:
+            self.ppo.prior_mean_fn = self.prior_mean
+        self.iterations += 1
+        return stats
+
+    def train(self, total_timesteps: int | None = None, progress: bool = False) -> SAIL:
+        """Warm up (once), then SAIL iterations until the env-step cap; returns self."""
+        if total_timesteps is not None:
+            if int(total_timesteps) < 1:
+                raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
+            self.total_timesteps = int(total_timesteps)
+        t0 = time.time()
+        if not self.warmed_up:
+            stats = self.warm_up()
+            for key, value in stats.items():
+                self.logger.record(f"sail/{key}", value)
+        while self.env_steps + self.rollout <= self.total_timesteps:
+            stats = self.step()
+            for key, value in stats.items():
+                self.logger.record(f"sail/{key}", value)
+            true = self.agent.episode_true_returns[-20:]
+            if true:
+                self.logger.record("rollout/true_ep_rew_mean", float(np.mean(true)))
+            self.logger.record("time/env_steps", self.env_steps)
+            self.logger.record("time/iterations", self.iterations)
+            self.logger.record("time/fps", self.env_steps / max(time.time() - t0, 1e-9))
+            if self.eval_every and self.env_steps - self._last_eval_step >= self.eval_every:
+                self.evaluate()
+            self.logger.dump(self.env_steps)
+            if progress:
+                print(f"sail iter {self.iterations} steps {self.env_steps} gap "
+                      f"{stats['critic_gap']:.3f} idm {stats['idm_error']:.2e} "
+                      f"({time.time() - t0:.0f}s)", flush=True)
+        if self._last_eval_step != self.env_steps or self.tracker.best is None:
+            self.evaluate()
+            self.logger.dump(self.env_steps)
+        if self.log_dir is not None:
+            self.ppo.save(os.path.join(self.log_dir, "final_model.zip"))
+        return self
+
+    @staticmethod
+    def load_policy(path: str | os.PathLike, device: str | th.device = "cpu") -> PPO:
+        """A saved SAIL checkpoint as an SB3 ``PPO`` (has ``predict``)."""
+        return PPO.load(path, device=device)
+
+    def close(self) -> None:
+        """Close the envs and the logger."""
+        self.agent.close()
+        self.logger.close()
