@@ -10,7 +10,7 @@ import acgym
 import acgym.datasets as datasets
 from acgym.experts.collect import expert_policy_path, load_sb3_expert
 
-EXPECTED = {"acil/maze2d-expert-v0": 100, "acil/wipe-expert-v0": 10,
+EXPECTED = {"acil/maze2d-expert-v0": 100, "acil/wipe-expert-v0": 10, "acil/hopper-expert-v0": 5,
             "acil/halfcheetah-expert-v0": 5}
 
 
