@@ -149,8 +149,8 @@ def test_cli(out, capsys):
     assert (out / "table.md").exists()
     args = parse(["--out", str(out), "--table-only", "--no-plots"])
     assert args.func(args) == 0
-    with pytest.raises(ACILError, match="unknown method 'sail'"):
-        args = parse(["--methods", "bc,sail", "--out", str(out)])
+    with pytest.raises(ACILError, match="unknown method 'nosuch'"):
+        args = parse(["--methods", "bc,nosuch", "--out", str(out)])
         args.func(args)
     with pytest.raises(ACILError, match="LABEL=PATH"):
         args = parse(["--surrogate", "M+B", "--out", str(out)])
