@@ -21,33 +21,32 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
-from stable_baselines3.common.utils import get_device
 from torch import nn
 
 from acgym.datasets import Transitions
 from acgym.errors import ACILError
 from baselines.adversarial.common import mlp
 from baselines.bc import BC
-from baselines.common import as_trajectories, as_transitions, obs_statistics
-from baselines.protocol import (
-    DEFAULT_EVAL_EPISODES,
-    DEFAULT_TOTAL_TIMESTEPS,
-    EvalTracker,
-    make_logger,
-)
+from baselines.common import TransitionStandardizer, check_at_least, optimize
+from baselines.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_TOTAL_TIMESTEPS, OnlineLearner
+
+IDMBatch = tuple[th.Tensor, th.Tensor, th.Tensor]
+"""``(obs (B, obs_dim), next_obs (B, obs_dim), applied actions (B, act_dim))``."""
 
 
 class InverseDynamicsModel(nn.Module):
-    """``M(s, s') -> a`` inside the action box.
+    """``M(s, s') -> a`` inside the action box, fit on the learner's own transitions.
 
     Input: ``[(s - mean) / std, (s' - s - dmean) / dstd]`` with statistics of the learner's data
-    (:meth:`set_statistics`); output ``low + (tanh(x) + 1) / 2 * (high - low)``.
+    (:meth:`set_statistics`); output ``low + (tanh(x) + 1) / 2 * (high - low)``. Shared by BCO,
+    SAIL (its policy prior) and OPOLO (inverse-action regularisation): :meth:`fit` takes the
+    Adam steps, :meth:`error` measures it.
 
     Args:
         observation_space: ``Box (obs_dim,)``.
@@ -66,26 +65,36 @@ class InverseDynamicsModel(nn.Module):
         self.net = mlp(2 * obs_dim, hidden, act_dim)
         self.register_buffer("low", th.as_tensor(action_space.low, dtype=th.float32))
         self.register_buffer("high", th.as_tensor(action_space.high, dtype=th.float32))
-        for name in ("s_mean", "d_mean"):
-            self.register_buffer(name, th.zeros(obs_dim))
-        for name in ("s_std", "d_std"):
-            self.register_buffer(name, th.ones(obs_dim))
+        self.normalizer = TransitionStandardizer(obs_dim)
 
     def set_statistics(self, obs: np.ndarray, next_obs: np.ndarray) -> None:
         """Normalise by ``obs (N, obs_dim)`` and the deltas ``next_obs - obs``."""
-        sm, ss = obs_statistics(obs, min_std=1e-3)
-        dm, ds = obs_statistics(np.asarray(next_obs) - np.asarray(obs), min_std=1e-4)
-        for name, value in (("s_mean", sm), ("s_std", ss), ("d_mean", dm), ("d_std", ds)):
-            getattr(self, name).copy_(th.as_tensor(value))
+        self.normalizer.set_statistics(obs, next_obs)
 
     def forward(self, obs: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
         """``obs (B, obs_dim)``, ``next_obs (B, obs_dim)`` -> actions ``(B, act_dim)``."""
-        z = th.cat([((obs - self.s_mean) / self.s_std).clamp(-10, 10),
-                    ((next_obs - obs - self.d_mean) / self.d_std).clamp(-10, 10)], dim=1)
+        z = self.normalizer(obs, next_obs)
         return self.low + (th.tanh(self.net(z)) + 1.0) * 0.5 * (self.high - self.low)
 
+    def error(self, obs: th.Tensor, next_obs: th.Tensor, acts: th.Tensor) -> float:
+        """Mean squared action error ``mean (M(s, s') - a)^2`` of ``(B, ...)`` tensors."""
+        with th.no_grad():
+            return float(th.mean(th.square(self(obs, next_obs) - acts)))
 
-class BCO:
+    def fit(self, optimizer: th.optim.Optimizer, sample: Callable[[], IDMBatch], n_steps: int
+            ) -> list[float]:
+        """``n_steps`` Adam steps on the mean squared action error of batches ``sample()``
+        returns; leaves the model in eval mode and returns the losses."""
+
+        def loss_fn():
+            obs, next_obs, acts = sample()
+            loss = th.mean(th.square(self(obs, next_obs) - acts))
+            return loss, {"loss": float(loss.detach())}
+
+        return [h["loss"] for h in optimize(self, optimizer, loss_fn, n_steps)]
+
+
+class BCO(OnlineLearner):
     """BCO(alpha) with an IDM fit on the learner's own (projected) interaction.
 
     Args:
@@ -129,40 +138,23 @@ class BCO:
         seed: int = 0,
         device: str | th.device = "auto",
     ) -> None:
-        import acgym
-
         if not alpha > 0:
             raise ValueError(f"alpha must be > 0, got {alpha}")
-        for name, value in (("pre_demo_steps", pre_demo_steps), ("idm_batches", idm_batches),
-                            ("idm_batch_size", idm_batch_size), ("bc_epochs", bc_epochs),
-                            ("total_timesteps", total_timesteps)):
-            if int(value) < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
-        self.spec = acgym.get_task(task)
-        self.task = self.spec.id
-        self.seed = int(seed)
-        self.rng = np.random.default_rng(self.seed)
-        th.manual_seed(self.seed)
-        self.env = gym.make(self.spec.id)
+        check_at_least(1, pre_demo_steps=pre_demo_steps, idm_batches=idm_batches,
+                       idm_batch_size=idm_batch_size, bc_epochs=bc_epochs,
+                       total_timesteps=total_timesteps)
+        self.env = self._setup(task, demonstrations, gym.make, total_timesteps=total_timesteps,
+                               eval_every=0, eval_episodes=eval_episodes,
+                               expert_trajectories=expert_trajectories, log_dir=log_dir,
+                               log_formats=log_formats, seed=seed, device=device,
+                               check_action_bounds=False)
         self.env.action_space.seed(self.seed)
-        self.observation_space = self.env.observation_space
-        self.action_space = self.env.action_space
         self.alpha = float(alpha)
-        self.total_timesteps = int(total_timesteps)
         self.pre_demo_steps = min(int(pre_demo_steps), self.total_timesteps)
         self.steps_per_iter = max(1, int(round(self.alpha * int(pre_demo_steps))))
         self.idm_batches = int(idm_batches)
         self.idm_batch_size = int(idm_batch_size)
         self.bc_epochs = int(bc_epochs)
-        self.log_dir = None if log_dir is None else os.fspath(log_dir)
-        self.logger = make_logger(self.log_dir, log_formats)
-
-        self.demos = as_transitions(demonstrations, self.observation_space, self.action_space,
-                                    check_action_bounds=False)
-        if expert_trajectories is None and not hasattr(demonstrations, "obs"):
-            expert_trajectories = as_trajectories(demonstrations)
-        self.expert_trajectories = expert_trajectories
-        self.device = get_device(device)
         self.idm = InverseDynamicsModel(self.observation_space, self.action_space,
                                         idm_hidden).to(self.device)
         self.idm_optimizer = th.optim.Adam(self.idm.parameters(), lr=idm_lr)
@@ -170,10 +162,6 @@ class BCO:
         self.bc_kwargs.setdefault("seed", self.seed)
         self.bc_kwargs.setdefault("device", self.device)
         self.bc: BC | None = None
-        self.tracker = EvalTracker(self.task, self.expert_trajectories,
-                                   n_episodes=eval_episodes, seed=self.seed,
-                                   log_dir=self.log_dir, logger=self.logger,
-                                   save_best=self._save_best)
         # the learner's own transitions (s, a_applied, s')
         self._obs: list[np.ndarray] = []
         self._acts: list[np.ndarray] = []
@@ -232,10 +220,8 @@ class BCO:
         mask = data["valid"] if held_out else ~data["valid"]
         if not mask.any():
             mask = np.ones_like(mask)
-        t = [th.as_tensor(data[k][mask], device=self.device) for k in ("obs", "next_obs",
-                                                                        "acts")]
-        with th.no_grad():
-            return float(th.mean(th.square(self.idm(t[0], t[1]) - t[2])))
+        return self.idm.error(*(th.as_tensor(data[k][mask], device=self.device)
+                                for k in ("obs", "next_obs", "acts")))
 
     def fit_idm(self, n_batches: int | None = None) -> dict[str, float]:
         """Fit the IDM on the training part of the learner's data (warm start).
@@ -253,17 +239,13 @@ class BCO:
                           for k in ("obs", "next_obs", "acts"))
         m = len(obs)
         gen = th.Generator().manual_seed(int(self.rng.integers(2**31)))
-        losses = []
-        self.idm.train()
-        for _ in range(int(n_batches or self.idm_batches)):
+
+        def sample() -> IDMBatch:
             idx = th.randint(0, m, (min(self.idm_batch_size, m),), generator=gen).to(
                 self.device)
-            loss = th.mean(th.square(self.idm(obs[idx], nxt[idx]) - acts[idx]))
-            self.idm_optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.idm_optimizer.step()
-            losses.append(float(loss.detach()))
-        self.idm.eval()
+            return obs[idx], nxt[idx], acts[idx]
+
+        losses = self.idm.fit(self.idm_optimizer, sample, n_batches or self.idm_batches)
         stats = {"idm_loss": float(np.mean(losses[-20:])), "idm_val_error_before": before,
                  "idm_val_error": self.idm_error(data), "idm_samples": float(m)}
         self.idm_history.append(stats)
@@ -282,13 +264,9 @@ class BCO:
 
     # ----------------------------------------------------------------- protocol
     @property
-    def policy(self):
-        """The BC policy (an SB3 ``ActorCriticPolicy``), None before the first iteration."""
-        return None if self.bc is None else self.bc.policy
-
-    def _save_best(self, path: str | None) -> None:
-        if path is not None and self.bc is not None:
-            self.bc.save(path)
+    def checkpoint(self) -> BC | None:
+        """The BC learner (saved as the checkpoints), None before the first iteration."""
+        return self.bc
 
     def step(self) -> dict[str, float]:
         """One BCO iteration: collect, fit the IDM, relabel, BC, evaluate.

@@ -9,19 +9,25 @@ inside SB3's saved policies, and seeding.
 * :class:`ObsNormalizer`: an SB3 features extractor ``(x - mean) / std`` with the statistics as
   buffers, so ``policy.save`` / ``ActorCriticPolicy.load`` and ``PPO.save`` / ``PPO.load`` keep
   them (the class is found by import on load).
+* :class:`Standardizer` and :class:`TransitionStandardizer`: the same normalisation inside the
+  learners' own nets (reward nets, critics, discriminators, inverse dynamics models, VAEs).
+* :func:`check_at_least`: the constructors' ``ValueError`` for counts below a minimum.
+* :func:`optimize`: the optimiser loop of every auxiliary model (discriminators, critics,
+  flows, denoisers, inverse dynamics models, VAEs).
 """
 
 from __future__ import annotations
 
 import os
 import random
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
 
 from acgym.datasets import Dataset, Trajectory, Transitions, flatten_trajectories
 from acgym.errors import DatasetError
@@ -196,6 +202,86 @@ def normalizer_kwargs(obs: np.ndarray) -> dict[str, Any]:
     mean, std = obs_statistics(obs)
     return {"features_extractor_class": ObsNormalizer,
             "features_extractor_kwargs": {"mean": mean, "std": std}}
+
+
+class Standardizer(nn.Module):
+    """``x (B, D) -> clip((x - mean) / std, -clip, clip)`` with the statistics as buffers.
+
+    Args:
+        dim: ``D``.
+        clip: bound of the normalised values (None: no clip).
+    """
+
+    def __init__(self, dim: int, clip: float | None = 10.0) -> None:
+        super().__init__()
+        self.register_buffer("mean", th.zeros(int(dim)))
+        self.register_buffer("std", th.ones(int(dim)))
+        self.clip = clip
+
+    def set_statistics(self, x: np.ndarray, min_std: float = MIN_STD) -> None:
+        """Normalise by the mean / (floored) std of ``x (N, D)``."""
+        mean, std = obs_statistics(x, min_std=min_std)
+        self.mean.copy_(th.as_tensor(mean))
+        self.std.copy_(th.as_tensor(std))
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        z = (x - self.mean) / self.std
+        return z if self.clip is None else z.clamp(-self.clip, self.clip)
+
+
+class TransitionStandardizer(nn.Module):
+    """Normalises a transition's state and its step: ``s -> (s - m) / sd``,
+    ``(s, s') -> (s' - s - dm) / dsd`` (statistics of the data given to :meth:`set_statistics`).
+
+    Args:
+        obs_dim: observation size.
+    """
+
+    def __init__(self, obs_dim: int) -> None:
+        super().__init__()
+        self.state = Standardizer(obs_dim)
+        self.step = Standardizer(obs_dim)
+
+    def set_statistics(self, obs: np.ndarray, next_obs: np.ndarray) -> None:
+        """Statistics of ``obs (N, obs_dim)`` and of the steps ``next_obs - obs``."""
+        self.state.set_statistics(obs, min_std=1e-3)
+        self.step.set_statistics(np.asarray(next_obs) - np.asarray(obs), min_std=1e-4)
+
+    def forward(self, obs: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
+        """``[(s - m) / sd, (s' - s - dm) / dsd]``, ``(B, 2 obs_dim)``."""
+        return th.cat([self.state(obs), self.step(next_obs - obs)], dim=1)
+
+
+def check_at_least(minimum: int, **values: Any) -> None:
+    """Raise ``ValueError("<name> must be >= <minimum>, got <value>")`` for the first value below
+    ``minimum`` (e.g. ``check_at_least(1, batch_size=batch_size, n_envs=n_envs)``)."""
+    for name, value in values.items():
+        if int(value) < minimum:
+            raise ValueError(f"{name} must be >= {minimum}, got {value}")
+
+
+LossFn = Callable[[], tuple[th.Tensor, dict[str, float]]]
+"""A fresh loss on a fresh batch, with statistics to report: ``() -> (loss, stats)``."""
+
+
+def optimize(module: nn.Module, optimizer: th.optim.Optimizer, loss_fn: LossFn, n_steps: int
+             ) -> list[dict[str, float]]:
+    """``n_steps`` optimiser steps on ``loss_fn()`` with ``module`` in training mode, then
+    eval mode.
+
+    Returns:
+        Each step's statistics (computed before that step's update).
+    """
+    history = []
+    module.train()
+    for _ in range(int(n_steps)):
+        loss, stats = loss_fn()
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        history.append(stats)
+    module.eval()
+    return history
 
 
 def seed_everything(seed: int) -> np.random.Generator:

@@ -33,9 +33,10 @@ import torch as th
 from stable_baselines3 import SAC
 from torch.nn import functional as F
 
-from baselines.cfil import Batch, OffPolicyImitation
-from baselines.common import obs_statistics
+from baselines.adversarial.common import bce_disc_loss
+from baselines.common import Standardizer, check_at_least, optimize
 from baselines.diffusion import ConditionalDDPM
+from baselines.offpolicy import Batch, OffPolicyImitation
 
 AGENT, EXPERT = 0, 1
 
@@ -78,12 +79,9 @@ class DIFO(OffPolicyImitation):
                  disc_update_every: int = 64, disc_update_steps: int = 8,
                  disc_batch_size: int = 128, reward_t_range: tuple[int, int] = (250, 750),
                  reward_n_samples: int = 1, **kwargs) -> None:
-        for name, value in (("disc_update_every", disc_update_every),
-                            ("disc_update_steps", disc_update_steps),
-                            ("disc_batch_size", disc_batch_size),
-                            ("reward_n_samples", reward_n_samples)):
-            if int(value) < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
+        check_at_least(1, disc_update_every=disc_update_every,
+                       disc_update_steps=disc_update_steps, disc_batch_size=disc_batch_size,
+                       reward_n_samples=reward_n_samples)
         low, high = (int(v) for v in reward_t_range)
         if not 0 <= low < high <= int(n_diffusion_steps):
             raise ValueError(f"reward_t_range must satisfy 0 <= low < high <= "
@@ -94,29 +92,25 @@ class DIFO(OffPolicyImitation):
         obs_dim = int(np.prod(self.observation_space.shape))
         self.ddpm = ConditionalDDPM(obs_dim, obs_dim, hidden, emb_dim,
                                     n_steps=n_diffusion_steps).to(self.device)
-        mean, std = obs_statistics(self.demos.obs)
-        self._mean = th.as_tensor(mean, dtype=th.float32, device=self.device)
-        self._std = th.as_tensor(std, dtype=th.float32, device=self.device)
+        self.obs_norm = Standardizer(obs_dim).to(self.device)
+        self.obs_norm.set_statistics(self.demos.obs)
         self.disc_optimizer = th.optim.Adam(self.ddpm.parameters(), lr=disc_lr)
         self.logit_scale, self.mse_weight, self.bce_weight = (float(logit_scale),
                                                               float(mse_weight),
                                                               float(bce_weight))
-        self.disc_update_every, self.disc_update_steps = (int(disc_update_every),
-                                                          int(disc_update_steps))
+        self.disc_update_every = self.reward_update_every = int(disc_update_every)
+        self.disc_update_steps = int(disc_update_steps)
         self.disc_batch_size = int(disc_batch_size)
         self.reward_t_range = (low, high)
         self.reward_n_samples = int(reward_n_samples)
         self.disc_history: list[dict[str, float]] = []
 
     # ----------------------------------------------------------------- discriminator
-    def _norm(self, x: th.Tensor) -> th.Tensor:
-        return ((x - self._mean) / self._std).clamp(-10.0, 10.0)
-
     def denoising_losses(self, batch: Batch, t_range: tuple[int, int] | None = None
                          ) -> th.Tensor:
         """``(2, B)``: ``L_agent`` (row 0) and ``L_expert`` (row 1) of the batch's ``s'`` given
         ``s``, at shared ``(t, epsilon)``."""
-        return self.ddpm.losses(self._norm(batch["next_obs"]), self._norm(batch["obs"]),
+        return self.ddpm.losses(self.obs_norm(batch["next_obs"]), self.obs_norm(batch["obs"]),
                                 labels=(AGENT, EXPERT), t_range=t_range,
                                 generator=self.torch_gen)
 
@@ -137,16 +131,11 @@ class DIFO(OffPolicyImitation):
                    ) -> tuple[th.Tensor, dict[str, float]]:
         le, la = self.denoising_losses(expert, t_range), self.denoising_losses(agent, t_range)
         mse = le[EXPERT].mean()
-        logit_e = self.logit_scale * (le[AGENT] - le[EXPERT])
-        logit_a = self.logit_scale * (la[AGENT] - la[EXPERT])
-        logits = th.cat([logit_e, logit_a])
-        labels = th.cat([th.ones_like(logit_e), th.zeros_like(logit_a)])
-        bce = F.binary_cross_entropy_with_logits(logits, labels)
+        bce, stats = bce_disc_loss(self.logit_scale * (le[AGENT] - le[EXPERT]),
+                                   self.logit_scale * (la[AGENT] - la[EXPERT]))
+        stats["disc_bce"] = stats.pop("disc_loss")
         loss = self.mse_weight * mse + self.bce_weight * bce
-        acc_e, acc_a = float((logit_e > 0).float().mean()), float((logit_a < 0).float().mean())
-        return loss, {"diffusion_loss": float(mse.detach()), "disc_bce": float(bce.detach()),
-                      "disc_acc": (acc_e + acc_a) / 2, "disc_acc_expert": acc_e,
-                      "disc_acc_gen": acc_a}
+        return loss, {"diffusion_loss": float(mse.detach()), **stats}
 
     def disc_stats(self, n: int = 1000) -> dict[str, float]:
         """The discriminator's terms on fresh batches (training timesteps), without updating.
@@ -156,19 +145,13 @@ class DIFO(OffPolicyImitation):
 
     def train_disc(self, n_steps: int | None = None) -> dict[str, float]:
         """Adam steps of the denoiser; returns the last step's terms."""
-        stats: dict[str, float] = {}
-        self.ddpm.train()
-        for _ in range(self.disc_update_steps if n_steps is None else int(n_steps)):
-            loss, stats = self._disc_loss(self.expert_batch(self.disc_batch_size),
-                                          self.agent_batch(self.disc_batch_size), None)
-            self.disc_optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.disc_optimizer.step()
-        self.ddpm.eval()
+        history = optimize(self.ddpm, self.disc_optimizer,
+                           lambda: self._disc_loss(self.expert_batch(self.disc_batch_size),
+                                                   self.agent_batch(self.disc_batch_size), None),
+                           self.disc_update_steps if n_steps is None else n_steps)
+        stats = history[-1] if history else {}
         self.disc_history.append(stats)
         return stats
 
-    def on_step(self, step: int) -> dict[str, float] | None:
-        if step % self.disc_update_every == 0 and self.buffer.size() > 0:
-            return self.train_disc()
-        return None
+    def update_reward_model(self) -> dict[str, float]:
+        return self.train_disc()

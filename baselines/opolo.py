@@ -4,7 +4,7 @@
   z-normalised by the experts' statistics), binary cross-entropy (expert = 1) with an entropy
   bonus (0.001) and a gradient penalty (10), updated every ``disc_update_every`` env steps
   (10 Adam steps); the reward ``-log(1 - D) = softplus(logit)`` is recomputed on every replay
-  batch (:class:`~baselines.cfil.RelabelingReplayBuffer`).
+  batch (:class:`~baselines.offpolicy.RelabelingReplayBuffer`).
 * **Critic** (:class:`OPOLOTD3`): TD3's clipped double-Q regression with the ``(1 - done)``
   mask the authors' code lacks, plus the DICE-style term
   ``2 alpha (1 - gamma) E_replay[min_i Q_i(s, pi(s))]`` (replay states stand in for the initial
@@ -38,11 +38,10 @@ from stable_baselines3.common.utils import polyak_update
 from torch import nn
 from torch.nn import functional as F
 
-from baselines.adversarial.common import mlp
+from baselines.adversarial.common import bce_disc_loss, gradient_penalty, mlp
 from baselines.bco import InverseDynamicsModel
-from baselines.cfil import Batch, OffPolicyImitation, RelabelingReplayBuffer
-from baselines.common import obs_statistics
-from baselines.sail import gradient_penalty
+from baselines.common import Standardizer, check_at_least, optimize
+from baselines.offpolicy import Batch, OffPolicyImitation, RelabelingReplayBuffer
 
 #: TD3 defaults of OPOLO's generator (``action_noise`` is added as Gaussian noise of
 #: :attr:`OPOLO.exploration_noise`).
@@ -65,19 +64,15 @@ class TransitionDiscriminator(nn.Module):
                  activation: type[nn.Module] = nn.Tanh) -> None:
         super().__init__()
         self.net = mlp(2 * obs_dim, hidden, 1, activation=activation)
-        self.register_buffer("mean", th.zeros(obs_dim))
-        self.register_buffer("std", th.ones(obs_dim))
+        self.obs_norm = Standardizer(obs_dim)
 
     def set_statistics(self, obs: np.ndarray) -> None:
         """Normalise by the mean / std of ``obs (N, obs_dim)``."""
-        mean, std = obs_statistics(obs)
-        self.mean.copy_(th.as_tensor(mean))
-        self.std.copy_(th.as_tensor(std))
+        self.obs_norm.set_statistics(obs)
 
     def inputs(self, obs: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
         """The normalised input ``(B, 2 obs_dim)``."""
-        return th.cat([((obs - self.mean) / self.std).clamp(-10, 10),
-                       ((next_obs - self.mean) / self.std).clamp(-10, 10)], dim=1)
+        return th.cat([self.obs_norm(obs), self.obs_norm(next_obs)], dim=1)
 
     def logits(self, z: th.Tensor) -> th.Tensor:
         """Logits ``(B,)`` of normalised inputs ``z (B, 2 obs_dim)``."""
@@ -191,7 +186,7 @@ class OPOLO(OffPolicyImitation):
         idm_update_every: env steps between IDM refits (OPOLO: 500).
         idm_update_steps: Adam steps per refit (OPOLO: 50).
         idm_batch_size: IDM batch (and expert batch of the inverse-action term: the TD3 batch).
-        Others: as :class:`~baselines.cfil.OffPolicyImitation` (``gen_kwargs`` over
+        Others: as :class:`~baselines.offpolicy.OffPolicyImitation` (``gen_kwargs`` over
             :data:`OPOLO_TD3_DEFAULTS`).
     """
 
@@ -208,13 +203,9 @@ class OPOLO(OffPolicyImitation):
                  idm_lr: float = 3e-4, idm_warmup_steps: int = 2500,
                  idm_update_every: int = 500, idm_update_steps: int = 50,
                  idm_batch_size: int = 100, **kwargs) -> None:
-        for name, value in (("disc_update_every", disc_update_every),
-                            ("disc_update_steps", disc_update_steps),
-                            ("disc_batch_size", disc_batch_size),
-                            ("idm_update_every", idm_update_every),
-                            ("idm_batch_size", idm_batch_size)):
-            if int(value) < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
+        check_at_least(1, disc_update_every=disc_update_every,
+                       disc_update_steps=disc_update_steps, disc_batch_size=disc_batch_size,
+                       idm_update_every=idm_update_every, idm_batch_size=idm_batch_size)
         if not exploration_noise >= 0:
             raise ValueError(f"exploration_noise must be >= 0, got {exploration_noise}")
         self.dice_alpha, self.idm_coef = float(dice_alpha), float(idm_coef)
@@ -263,13 +254,8 @@ class OPOLO(OffPolicyImitation):
     def disc_stats(self, n: int = 1000) -> dict[str, float]:
         """Discriminator loss (BCE) and accuracies on fresh batches, without updating."""
         with th.no_grad():
-            le = self.disc(*self._pair(self.expert_batch(n)))
-            la = self.disc(*self._pair(self.agent_batch(n)))
-            bce = 0.5 * (F.binary_cross_entropy_with_logits(le, th.ones_like(le))
-                         + F.binary_cross_entropy_with_logits(la, th.zeros_like(la)))
-        acc_e, acc_a = float((le > 0).float().mean()), float((la < 0).float().mean())
-        return {"disc_loss": float(bce), "disc_acc": (acc_e + acc_a) / 2,
-                "disc_acc_expert": acc_e, "disc_acc_gen": acc_a}
+            return bce_disc_loss(self.disc(*self._pair(self.expert_batch(n))),
+                                 self.disc(*self._pair(self.agent_batch(n))))[1]
 
     @staticmethod
     def _pair(batch: Batch) -> tuple[th.Tensor, th.Tensor]:
@@ -277,24 +263,24 @@ class OPOLO(OffPolicyImitation):
 
     def train_disc(self, n_steps: int | None = None) -> dict[str, float]:
         """Discriminator Adam steps: BCE - entropy bonus + gradient penalty."""
-        loss = th.zeros(())
-        self.disc.train()
-        for _ in range(self.disc_update_steps if n_steps is None else int(n_steps)):
+
+        def loss_fn():
             ze = self.disc.inputs(*self._pair(self.expert_batch(self.disc_batch_size)))
             za = self.disc.inputs(*self._pair(self.agent_batch(self.disc_batch_size)))
-            logits = self.disc.logits(th.cat([ze, za]))
-            labels = th.cat([th.ones(len(ze)), th.zeros(len(za))]).to(self.device)
-            bce = F.binary_cross_entropy_with_logits(logits, labels)
+            le, la = self.disc.logits(ze), self.disc.logits(za)
+            bce, _ = bce_disc_loss(le, la)
+            logits = th.cat([le, la])
             entropy = F.binary_cross_entropy_with_logits(logits, th.sigmoid(logits))
             loss = bce - self.disc_ent_coef * entropy
             if self.gp_coef > 0:
                 loss = loss + self.gp_coef * gradient_penalty(self.disc.logits, ze, za,
                                                               self.torch_gen)
-            self.disc_optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.disc_optimizer.step()
-        self.disc.eval()
-        stats = {"disc_train_loss": float(loss.detach()), **self.disc_stats(self.disc_batch_size)}
+            return loss, {"disc_train_loss": float(loss.detach())}
+
+        history = optimize(self.disc, self.disc_optimizer, loss_fn,
+                           self.disc_update_steps if n_steps is None else n_steps)
+        stats = {"disc_train_loss": history[-1]["disc_train_loss"] if history else 0.0,
+                 **self.disc_stats(self.disc_batch_size)}
         self.history["disc"].append(stats)
         return stats
 
@@ -302,8 +288,7 @@ class OPOLO(OffPolicyImitation):
     def idm_error(self, n: int = 1000) -> float:
         """IDM mean squared error on ``n`` replay transitions (applied actions)."""
         b = self.agent_batch(n)
-        with th.no_grad():
-            return float(th.mean((self.idm(b["obs"], b["next_obs"]) - b["acts"]) ** 2))
+        return self.idm.error(b["obs"], b["next_obs"], b["acts"])
 
     def fit_idm(self, n_steps: int | None = None) -> dict[str, float]:
         """IDM Adam steps on replay batches (statistics set from the buffer at the first fit).
@@ -313,14 +298,13 @@ class OPOLO(OffPolicyImitation):
             b = self.agent_batch(min(n, 10_000))
             self.idm.set_statistics(b["obs"].cpu().numpy(), b["next_obs"].cpu().numpy())
         before = self.idm_error()
-        self.idm.train()
-        for _ in range(self.idm_update_steps if n_steps is None else int(n_steps)):
+
+        def sample():
             b = self.agent_batch(self.idm_batch_size)
-            loss = th.mean((self.idm(b["obs"], b["next_obs"]) - b["acts"]) ** 2)
-            self.idm_optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.idm_optimizer.step()
-        self.idm.eval()
+            return b["obs"], b["next_obs"], b["acts"]
+
+        self.idm.fit(self.idm_optimizer, sample,
+                     self.idm_update_steps if n_steps is None else n_steps)
         if not self.idm_ready:
             self.idm_ready = True
             self.algo.expert_sampler = self.inverse_actions

@@ -38,20 +38,19 @@ import numpy as np
 import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.utils import get_device
 from torch import nn
 from torch.nn import functional as F
 
-from acgym.errors import ACILError
-from baselines.adversarial.common import RewardVecEnvWrapper, mlp
+from baselines.adversarial.common import RewardVecEnvWrapper, gradient_penalty, mlp
 from baselines.bco import InverseDynamicsModel
-from baselines.common import as_trajectories, as_transitions, normalizer_kwargs, obs_statistics
-from baselines.protocol import (
-    DEFAULT_EVAL_EPISODES,
-    DEFAULT_TOTAL_TIMESTEPS,
-    EvalTracker,
-    make_logger,
+from baselines.common import (
+    Standardizer,
+    TransitionStandardizer,
+    check_at_least,
+    normalizer_kwargs,
+    optimize,
 )
+from baselines.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_TOTAL_TIMESTEPS, OnlineLearner
 
 #: PPO defaults of the SAIL generator (SAIL's code: 2048-step batches, minibatch 128, 10 epochs).
 SAIL_PPO_DEFAULTS: dict[str, Any] = {"n_steps": 1024, "batch_size": 128, "n_epochs": 10,
@@ -59,23 +58,7 @@ SAIL_PPO_DEFAULTS: dict[str, Any] = {"n_steps": 1024, "batch_size": 128, "n_epoc
                                      "ent_coef": 0.0, "clip_range": 0.2}
 
 
-# --------------------------------------------------------------------------- helpers
-def gradient_penalty(fn: Callable[[th.Tensor], th.Tensor], real: th.Tensor, fake: th.Tensor,
-                     generator: th.Generator | None = None) -> th.Tensor:
-    """WGAN-GP penalty ``E[(||grad_x fn(x)|| - 1)^2]`` on random interpolates.
-
-    Args:
-        fn: ``(B, D) -> (B,)`` (or ``(B, 1)``).
-        real: ``(B, D)``; fake: ``(B, D)`` (same shape).
-        generator: torch generator of the interpolation weights.
-    """
-    alpha = th.rand(len(real), 1, generator=generator).to(real.device)
-    x = (alpha * real + (1.0 - alpha) * fake).detach().requires_grad_(True)
-    out = fn(x)
-    grad = th.autograd.grad(out.sum(), x, create_graph=True)[0]
-    return ((grad.norm(2, dim=1) - 1.0) ** 2).mean()
-
-
+# --------------------------------------------------------------------------- models
 class NextStateVAE(nn.Module):
     """SAIL's state-predictive beta-VAE ``g(s) -> s'``.
 
@@ -95,22 +78,15 @@ class NextStateVAE(nn.Module):
         self.latent_dim = int(latent_dim)
         self.encoder = mlp(obs_dim, [hidden] * 3, 2 * self.latent_dim)
         self.decoder = mlp(self.latent_dim, [hidden] * 2, obs_dim)
-        for name in ("s_mean", "d_mean"):
-            self.register_buffer(name, th.zeros(obs_dim))
-        for name in ("s_std", "d_std"):
-            self.register_buffer(name, th.ones(obs_dim))
+        self.normalizer = TransitionStandardizer(obs_dim)
 
     def set_statistics(self, obs: np.ndarray, next_obs: np.ndarray) -> None:
         """Normalise by ``obs (N, obs_dim)`` and the steps ``next_obs - obs``."""
-        sm, ss = obs_statistics(obs, min_std=1e-3)
-        dm, ds = obs_statistics(np.asarray(next_obs) - np.asarray(obs), min_std=1e-4)
-        for name, value in (("s_mean", sm), ("s_std", ss), ("d_mean", dm), ("d_std", ds)):
-            getattr(self, name).copy_(th.as_tensor(value))
+        self.normalizer.set_statistics(obs, next_obs)
 
     def encode(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """``obs (B, obs_dim)`` -> latent mean and log-std, each ``(B, latent_dim)``."""
-        z = ((obs - self.s_mean) / self.s_std).clamp(-10, 10)
-        mu, log_std = self.encoder(z).chunk(2, dim=1)
+        mu, log_std = self.encoder(self.normalizer.state(obs)).chunk(2, dim=1)
         return mu, log_std.clamp(-20.0, 0.5)
 
     def decode_step(self, latent: th.Tensor) -> th.Tensor:
@@ -120,7 +96,8 @@ class NextStateVAE(nn.Module):
     def forward(self, obs: th.Tensor) -> th.Tensor:
         """Predicted next state ``(B, obs_dim)`` of ``obs (B, obs_dim)`` (latent mean)."""
         mu, _ = self.encode(obs)
-        return obs + self.decode_step(mu) * self.d_std + self.d_mean
+        step = self.normalizer.step
+        return obs + self.decode_step(mu) * step.std + step.mean
 
     def loss(self, obs: th.Tensor, next_obs: th.Tensor, beta: float,
              generator: th.Generator | None = None) -> tuple[th.Tensor, th.Tensor]:
@@ -130,7 +107,8 @@ class NextStateVAE(nn.Module):
         std = log_std.exp()
         eps = th.randn(mu.shape, generator=generator).to(mu.device)
         pred = self.decode_step(mu + eps * std)
-        target = (next_obs - obs - self.d_mean) / self.d_std
+        step = self.normalizer.step
+        target = (next_obs - obs - step.mean) / step.std
         recon = F.mse_loss(pred, target)
         kl = 0.5 * th.mean(mu ** 2 + std ** 2 - 2.0 * log_std - 1.0)
         return recon + beta * kl, recon
@@ -138,7 +116,7 @@ class NextStateVAE(nn.Module):
     def step_error(self, obs: th.Tensor, next_obs: th.Tensor) -> float:
         """Mean squared error of the normalised step predicted by :meth:`forward`."""
         with th.no_grad():
-            pred = (self(obs) - next_obs) / self.d_std
+            pred = (self(obs) - next_obs) / self.normalizer.step.std
         return float(th.mean(pred ** 2))
 
 
@@ -153,18 +131,15 @@ class StateCritic(nn.Module):
     def __init__(self, obs_dim: int, hidden: Sequence[int] = (256, 256, 256)) -> None:
         super().__init__()
         self.net = mlp(obs_dim, hidden, 1)
-        self.register_buffer("mean", th.zeros(obs_dim))
-        self.register_buffer("std", th.ones(obs_dim))
+        self.obs_norm = Standardizer(obs_dim)
 
     def set_statistics(self, obs: np.ndarray) -> None:
         """Normalise by the mean / std of ``obs (N, obs_dim)``."""
-        mean, std = obs_statistics(obs)
-        self.mean.copy_(th.as_tensor(mean))
-        self.std.copy_(th.as_tensor(std))
+        self.obs_norm.set_statistics(obs)
 
     def normalise(self, obs: th.Tensor) -> th.Tensor:
         """``(B, obs_dim)`` -> normalised, clipped to ``[-10, 10]``."""
-        return ((obs - self.mean) / self.std).clamp(-10, 10)
+        return self.obs_norm(obs)
 
     def forward_normalised(self, z: th.Tensor) -> th.Tensor:
         """``f`` of normalised states ``z (B, obs_dim)`` -> ``(B,)``."""
@@ -173,22 +148,6 @@ class StateCritic(nn.Module):
     def forward(self, obs: th.Tensor) -> th.Tensor:
         """``f(s)`` of raw states ``obs (B, obs_dim)`` -> ``(B,)``."""
         return self.forward_normalised(self.normalise(obs))
-
-
-class _AgentData(RewardVecEnvWrapper):
-    """:class:`RewardVecEnvWrapper` that also hands out its newest transitions (in order)."""
-
-    def newest(self, n: int) -> dict[str, np.ndarray]:
-        """The newest ``min(n, buffered)`` transitions (``obs, acts, next_obs, dones``)."""
-        n = min(int(n), self.n_buffered)
-        if n == 0:
-            raise ACILError("no learner transitions collected yet")
-        idx = (self._pos - n + np.arange(n)) % self.buffer_size
-        return {k: v[idx] for k, v in self._buf.items()}
-
-    def everything(self) -> dict[str, np.ndarray]:
-        """Every buffered transition (``obs, acts, next_obs, dones``)."""
-        return self.newest(self.n_buffered)
 
 
 # --------------------------------------------------------------------------- generator
@@ -282,7 +241,7 @@ class SAILPPO(PPO):
 
 
 # --------------------------------------------------------------------------- learner
-class SAIL:
+class SAIL(OnlineLearner):
     """SAIL from observations with an SB3 PPO generator in the task's constrained env.
 
     Args:
@@ -363,41 +322,22 @@ class SAIL:
         seed: int = 0,
         device: str | th.device = "auto",
     ) -> None:
-        import acgym
-
-        for name, value in (("n_envs", n_envs), ("total_timesteps", total_timesteps),
-                            ("batch_size", batch_size)):
-            if int(value) < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
-        for name, value in (("vae_steps", vae_steps), ("idm_warmup_steps", idm_warmup_steps),
-                            ("idm_steps", idm_steps), ("critic_steps", critic_steps),
-                            ("pretrain_policy_steps", pretrain_policy_steps),
-                            ("eval_every", eval_every)):
-            if int(value) < 0:
-                raise ValueError(f"{name} must be >= 0, got {value}")
+        check_at_least(1, n_envs=n_envs, total_timesteps=total_timesteps,
+                       batch_size=batch_size)
+        check_at_least(0, vae_steps=vae_steps, idm_warmup_steps=idm_warmup_steps,
+                       idm_steps=idm_steps, critic_steps=critic_steps,
+                       pretrain_policy_steps=pretrain_policy_steps, eval_every=eval_every)
         if not prior_std > 0:
             raise ValueError(f"prior_std must be > 0, got {prior_std}")
         if gp_coef < 0 or vae_beta < 0:
             raise ValueError(f"gp_coef and vae_beta must be >= 0, got {gp_coef}, {vae_beta}")
-        self.spec = acgym.get_task(task)
-        self.task = self.spec.id
-        self.seed = int(seed)
-        self.device = get_device(device)
-        self.rng = np.random.default_rng(self.seed)
-        th.manual_seed(self.seed)
-        self.torch_gen = th.Generator().manual_seed(self.seed)
-        self.total_timesteps = int(total_timesteps)
-        self.eval_every = int(eval_every)
-        self.log_dir = None if log_dir is None else os.fspath(log_dir)
-        self.logger = make_logger(self.log_dir, log_formats)
-
-        venv = make_vec_env(self.spec.id, n_envs=int(n_envs), seed=self.seed)
-        self.observation_space, self.action_space = venv.observation_space, venv.action_space
-        self.demos = as_transitions(demonstrations, self.observation_space, self.action_space,
-                                    check_action_bounds=False)
-        if expert_trajectories is None and not hasattr(demonstrations, "obs"):
-            expert_trajectories = as_trajectories(demonstrations)
-        self.expert_trajectories = expert_trajectories
+        venv = self._setup(task, demonstrations,
+                           lambda env_id: make_vec_env(env_id, n_envs=int(n_envs),
+                                                       seed=int(seed)),
+                           total_timesteps=total_timesteps, eval_every=eval_every,
+                           eval_episodes=eval_episodes, expert_trajectories=expert_trajectories,
+                           log_dir=log_dir, log_formats=log_formats, seed=seed, device=device,
+                           check_action_bounds=False)
         self._e_obs = th.as_tensor(np.asarray(self.demos.obs), dtype=th.float32,
                                    device=self.device)
         self._e_next = th.as_tensor(np.asarray(self.demos.next_obs), dtype=th.float32,
@@ -427,7 +367,8 @@ class SAIL:
         pk: dict[str, Any] = {"net_arch": [64, 64], "log_std_init": math.log(prior_std)}
         pk.update(normalizer_kwargs(self.demos.obs))
         pk.update(policy_kwargs or {})
-        self.agent = _AgentData(venv, self.reward_fn, buffer_size=self.total_timesteps)
+        self.agent = RewardVecEnvWrapper(venv, self.reward_fn,
+                                         buffer_size=self.total_timesteps)
         self.ppo = SAILPPO("MlpPolicy", self.agent, policy_kwargs=pk, seed=self.seed,
                            device=self.device, verbose=0, prior_std=prior_std,
                            ppo_coef=ppo_coef, **kwargs)
@@ -439,13 +380,8 @@ class SAIL:
                                     if freeze_policy_steps is None else int(freeze_policy_steps))
         if self.random_steps < 0 or self.freeze_policy_steps < 0:
             raise ValueError("random_steps and freeze_policy_steps must be >= 0")
-        self.tracker = EvalTracker(self.task, self.expert_trajectories,
-                                   n_episodes=eval_episodes, seed=self.seed,
-                                   log_dir=self.log_dir, logger=self.logger,
-                                   save_best=self._save_best)
         self.iterations = 0
         self.warmed_up = False
-        self._last_eval_step = 0
         self.history: dict[str, list[dict[str, float]]] = {"vae": [], "idm": [], "critic": []}
 
     # ----------------------------------------------------------------- reward and prior
@@ -474,14 +410,14 @@ class SAIL:
         """Adam steps of the beta-VAE on expert ``(s, s')``; returns the step errors (MSE of
         the normalised step, latent mean) on all expert pairs before and after."""
         before = self.vae.step_error(self._e_obs, self._e_next)
-        self.vae.train()
-        for _ in range(self.vae_steps if n_steps is None else int(n_steps)):
-            s, s2 = self._expert_batch(self.batch_size)
-            loss, _ = self.vae.loss(s, s2, self.vae_beta, self.torch_gen)
-            self.vae_optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.vae_optimizer.step()
-        self.vae.eval()
+
+        def loss_fn():
+            loss, _ = self.vae.loss(*self._expert_batch(self.batch_size), self.vae_beta,
+                                    self.torch_gen)
+            return loss, {}
+
+        optimize(self.vae, self.vae_optimizer, loss_fn,
+                 self.vae_steps if n_steps is None else n_steps)
         stats = {"vae_error_before": before,
                  "vae_error": self.vae.step_error(self._e_obs, self._e_next)}
         self.history["vae"].append(stats)
@@ -490,10 +426,8 @@ class SAIL:
     def idm_error(self, data: dict[str, np.ndarray] | None = None) -> float:
         """IDM mean squared error on the learner's transitions (default all of them)."""
         data = data or self.agent.everything()
-        t = [th.as_tensor(data[k], dtype=th.float32, device=self.device)
-             for k in ("obs", "next_obs", "acts")]
-        with th.no_grad():
-            return float(th.mean((self.idm(t[0], t[1]) - t[2]) ** 2))
+        return self.idm.error(*(th.as_tensor(data[k], dtype=th.float32, device=self.device)
+                                for k in ("obs", "next_obs", "acts")))
 
     def fit_idm(self, n_steps: int | None = None) -> dict[str, float]:
         """Refit the IDM (warm start) on all the learner's transitions (applied actions)."""
@@ -502,15 +436,13 @@ class SAIL:
         before = self.idm_error(data)
         obs, nxt, acts = (th.as_tensor(data[k], dtype=th.float32, device=self.device)
                           for k in ("obs", "next_obs", "acts"))
-        self.idm.train()
-        for _ in range(self.idm_steps if n_steps is None else int(n_steps)):
+
+        def sample():
             idx = th.randint(0, len(obs), (min(self.batch_size, len(obs)),),
                              generator=self.torch_gen).to(self.device)
-            loss = th.mean((self.idm(obs[idx], nxt[idx]) - acts[idx]) ** 2)
-            self.idm_optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.idm_optimizer.step()
-        self.idm.eval()
+            return obs[idx], nxt[idx], acts[idx]
+
+        self.idm.fit(self.idm_optimizer, sample, self.idm_steps if n_steps is None else n_steps)
         stats = {"idm_error_before": before, "idm_error": self.idm_error(data),
                  "idm_samples": float(len(obs))}
         self.history["idm"].append(stats)
@@ -533,23 +465,22 @@ class SAIL:
                              device=self.device)
         before = self.critic_gap(agent.cpu().numpy())
         za = self.critic.normalise(agent)
-        loss = th.zeros(())
-        self.critic.train()
-        for _ in range(self.critic_steps if n_steps is None else int(n_steps)):
+
+        def loss_fn():
             ze = self.critic.normalise(self._expert_batch(len(za))[0])
             loss = (self.critic.forward_normalised(za).mean()
                     - self.critic.forward_normalised(ze).mean())
             if self.gp_coef > 0:
                 loss = loss + self.gp_coef * gradient_penalty(self.critic.forward_normalised,
                                                               ze, za, self.torch_gen)
-            self.critic_optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.critic_optimizer.step()
-        self.critic.eval()
+            return loss, {"critic_loss": float(loss.detach())}
+
+        history = optimize(self.critic, self.critic_optimizer, loss_fn,
+                           self.critic_steps if n_steps is None else n_steps)
         with th.no_grad():
             self._expert_f_mean = float(self.critic(self._e_obs).mean())
         stats = {"critic_gap_before": before, "critic_gap": self.critic_gap(agent.cpu().numpy()),
-                 "critic_loss": float(loss.detach())}
+                 "critic_loss": history[-1]["critic_loss"] if history else 0.0}
         self.history["critic"].append(stats)
         return stats
 
@@ -603,19 +534,9 @@ class SAIL:
         return self.agent.env_steps
 
     @property
-    def policy(self):
-        """The PPO policy (an SB3 ``ActorCriticPolicy``)."""
-        return self.ppo.policy
-
-    def _save_best(self, path: str | None) -> None:
-        if path is not None:
-            self.ppo.save(path)
-
-    def evaluate(self) -> dict[str, float]:
-        """Evaluate the policy now (keeps the best checkpoint); returns the summary."""
-        summary, _ = self.tracker.evaluate(self.ppo, self.env_steps)
-        self._last_eval_step = self.env_steps
-        return summary
+    def checkpoint(self) -> PPO:
+        """The PPO generator (saved as the checkpoints)."""
+        return self.ppo
 
     def step(self) -> dict[str, float]:
         """One SAIL iteration: a PPO rollout and update, IDM refit, critic update."""
@@ -631,10 +552,7 @@ class SAIL:
 
     def train(self, total_timesteps: int | None = None, progress: bool = False) -> SAIL:
         """Warm up (once), then SAIL iterations until the env-step cap; returns self."""
-        if total_timesteps is not None:
-            if int(total_timesteps) < 1:
-                raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
-            self.total_timesteps = int(total_timesteps)
+        self._set_budget(total_timesteps)
         t0 = time.time()
         if not self.warmed_up:
             stats = self.warm_up()
@@ -650,18 +568,14 @@ class SAIL:
             self.logger.record("time/env_steps", self.env_steps)
             self.logger.record("time/iterations", self.iterations)
             self.logger.record("time/fps", self.env_steps / max(time.time() - t0, 1e-9))
-            if self.eval_every and self.env_steps - self._last_eval_step >= self.eval_every:
-                self.evaluate()
+            self._evaluate_if_due()
             self.logger.dump(self.env_steps)
             if progress:
                 print(f"sail iter {self.iterations} steps {self.env_steps} gap "
                       f"{stats['critic_gap']:.3f} idm {stats['idm_error']:.2e} "
                       f"({time.time() - t0:.0f}s)", flush=True)
-        if self._last_eval_step != self.env_steps or self.tracker.best is None:
-            self.evaluate()
+        if self._finish():
             self.logger.dump(self.env_steps)
-        if self.log_dir is not None:
-            self.ppo.save(os.path.join(self.log_dir, "final_model.zip"))
         return self
 
     @staticmethod

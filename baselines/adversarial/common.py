@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import gymnasium as gym
@@ -34,22 +34,15 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from torch import nn
 from torch.nn import functional as F
 
 from acgym.errors import ACILError
-from baselines.common import as_trajectories, as_transitions, normalizer_kwargs, obs_statistics
-from baselines.protocol import (
-    DEFAULT_EVAL_EPISODES,
-    DEFAULT_TOTAL_TIMESTEPS,
-    EvalTracker,
-    make_logger,
-)
+from baselines.common import Standardizer, check_at_least, normalizer_kwargs
+from baselines.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_TOTAL_TIMESTEPS, OnlineLearner
 
 GENERATORS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 
@@ -157,6 +150,19 @@ class RewardVecEnvWrapper(VecEnvWrapper):
         """Generator transitions currently buffered."""
         return self.buffer_size if self._full else self._pos
 
+    def newest(self, n: int) -> dict[str, np.ndarray]:
+        """The newest ``min(n, buffered)`` transitions in order (``obs, acts, next_obs,
+        dones``)."""
+        n = min(int(n), self.n_buffered)
+        if n == 0:
+            raise ACILError("no learner transitions collected yet")
+        idx = (self._pos - n + np.arange(n)) % self.buffer_size
+        return {k: v[idx] for k, v in self._buf.items()}
+
+    def everything(self) -> dict[str, np.ndarray]:
+        """Every buffered transition (``obs, acts, next_obs, dones``)."""
+        return self.newest(self.n_buffered)
+
     def sample(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         """``n`` buffered generator transitions drawn uniformly (with replacement).
 
@@ -207,8 +213,7 @@ class RewardNet(nn.Module):
         self.use_next_state, self.use_done = use_next_state, use_done
         self.obs_dim = int(np.prod(observation_space.shape))
         self.act_dim = int(np.prod(action_space.shape))
-        self.register_buffer("obs_mean", th.zeros(self.obs_dim))
-        self.register_buffer("obs_std", th.ones(self.obs_dim))
+        self.obs_norm = Standardizer(self.obs_dim)
 
     @property
     def in_dim(self) -> int:
@@ -218,13 +223,11 @@ class RewardNet(nn.Module):
 
     def set_obs_statistics(self, obs: np.ndarray) -> None:
         """Normalise observations by the mean/std of ``obs (N, obs_dim)``."""
-        mean, std = obs_statistics(obs)
-        self.obs_mean.copy_(th.as_tensor(mean))
-        self.obs_std.copy_(th.as_tensor(std))
+        self.obs_norm.set_statistics(obs)
 
     def norm(self, obs: th.Tensor) -> th.Tensor:
         """``(B, obs_dim)`` -> normalised, clipped to ``[-10, 10]``."""
-        return ((obs - self.obs_mean) / self.obs_std).clamp(-10.0, 10.0)
+        return self.obs_norm(obs)
 
     def inputs(self, state: th.Tensor, action: th.Tensor, next_state: th.Tensor,
                done: th.Tensor) -> th.Tensor:
@@ -298,6 +301,48 @@ class ShapedRewardNet(RewardNet):
             state)
 
 
+# --------------------------------------------------------------------------- losses
+def gradient_penalty(fn: Callable[[th.Tensor], th.Tensor], real: th.Tensor, fake: th.Tensor,
+                     generator: th.Generator | None = None) -> th.Tensor:
+    """WGAN-GP penalty ``E[(||grad_x fn(x)|| - 1)^2]`` on random interpolates.
+
+    Args:
+        fn: ``(B, D) -> (B,)`` (or ``(B, 1)``).
+        real: ``(B, D)``; fake: ``(B, D)`` (same shape).
+        generator: torch generator of the interpolation weights.
+    """
+    alpha = th.rand(len(real), 1, generator=generator).to(real.device)
+    x = (alpha * real + (1.0 - alpha) * fake).detach().requires_grad_(True)
+    out = fn(x)
+    grad = th.autograd.grad(out.sum(), x, create_graph=True)[0]
+    return ((grad.norm(2, dim=1) - 1.0) ** 2).mean()
+
+
+def bce_disc_loss(logits_expert: th.Tensor, logits_gen: th.Tensor
+                  ) -> tuple[th.Tensor, dict[str, float]]:
+    """A discriminator's binary cross-entropy (expert = 1, generator = 0) and its statistics.
+
+    Args:
+        logits_expert: ``(B_e,)``, high for expert-like samples; logits_gen: ``(B_g,)``.
+
+    Returns:
+        The loss (mean over both batches) and ``disc_loss``, ``disc_acc`` (mean of the two
+        class accuracies), ``disc_acc_expert``, ``disc_acc_gen``, ``disc_entropy`` (the mean
+        Bernoulli entropy of the predictions).
+    """
+    logits = th.cat([logits_expert, logits_gen])
+    labels = th.cat([th.ones_like(logits_expert), th.zeros_like(logits_gen)])
+    loss = F.binary_cross_entropy_with_logits(logits, labels)
+    with th.no_grad():
+        acc_e = float((logits_expert > 0).float().mean())
+        acc_g = float((logits_gen < 0).float().mean())
+        stats = {"disc_loss": float(loss.detach()), "disc_acc": (acc_e + acc_g) / 2,
+                 "disc_acc_expert": acc_e, "disc_acc_gen": acc_g,
+                 "disc_entropy": float(F.binary_cross_entropy_with_logits(
+                     logits, th.sigmoid(logits)))}
+    return loss, stats
+
+
 # --------------------------------------------------------------------------- log pi
 def policy_log_prob(policy: nn.Module, obs: th.Tensor, acts: th.Tensor) -> th.Tensor:
     """``log pi(a | s)`` of an SB3 policy: ``obs (B, obs_dim)``, ``acts (B, act_dim)`` -> ``(B,)``.
@@ -331,7 +376,7 @@ class _StopAtCap(BaseCallback):
         return self.venv.env_steps < self.cap
 
 
-class AdversarialTrainer:
+class AdversarialTrainer(OnlineLearner):
     """Base of GAIL, GAIfO and AIRL: an SB3 generator against a discriminator.
 
     Args:
@@ -394,34 +439,15 @@ class AdversarialTrainer:
         seed: int = 0,
         device: str | th.device = "auto",
     ) -> None:
-        import acgym
-
-        for name, value in (("n_envs", n_envs), ("n_disc_updates_per_round",
-                                                 n_disc_updates_per_round),
-                            ("demo_batch_size", demo_batch_size),
-                            ("total_timesteps", total_timesteps)):
-            if int(value) < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
-        if eval_every < 0:
-            raise ValueError(f"eval_every must be >= 0, got {eval_every}")
-        self.spec = acgym.get_task(task)
-        self.task = self.spec.id
-        self.seed = int(seed)
-        self.device = get_device(device)
-        self.rng = np.random.default_rng(self.seed)
-        th.manual_seed(self.seed)
-        self.total_timesteps = int(total_timesteps)
-        self.eval_every = int(eval_every)
-        self.log_dir = None if log_dir is None else os.fspath(log_dir)
-        self.logger: Logger = make_logger(self.log_dir, log_formats)
-
-        venv = make_vec_env(self.spec.id, n_envs=int(n_envs), seed=self.seed)
-        self.observation_space = venv.observation_space
-        self.action_space = venv.action_space
-        self.demos = as_transitions(demonstrations, self.observation_space, self.action_space)
-        if expert_trajectories is None and not hasattr(demonstrations, "obs"):
-            expert_trajectories = as_trajectories(demonstrations)
-        self.expert_trajectories = expert_trajectories
+        check_at_least(1, n_envs=n_envs, n_disc_updates_per_round=n_disc_updates_per_round,
+                       demo_batch_size=demo_batch_size)
+        venv = self._setup(task, demonstrations,
+                           lambda env_id: make_vec_env(env_id, n_envs=int(n_envs),
+                                                       seed=int(seed)),
+                           total_timesteps=total_timesteps, eval_every=eval_every,
+                           eval_episodes=eval_episodes, expert_trajectories=expert_trajectories,
+                           log_dir=log_dir, log_formats=log_formats, seed=seed, device=device,
+                           check_action_bounds=True)
         self._demo_t = {k: th.as_tensor(np.asarray(getattr(self.demos, k)),
                                         dtype=th.float32, device=self.device)
                         for k in ("obs", "acts", "next_obs", "dones")}
@@ -448,13 +474,8 @@ class AdversarialTrainer:
         self.venv_wrapped = RewardVecEnvWrapper(venv, self.reward_fn, buffer_size=capacity)
         self.gen_algo.set_env(self.venv_wrapped)
         self.gen_algo.set_logger(self.logger)
-        self.tracker = EvalTracker(self.task, self.expert_trajectories,
-                                   n_episodes=eval_episodes, seed=self.seed,
-                                   log_dir=self.log_dir, logger=self.logger,
-                                   save_best=self._save_best)
         self.rounds = 0
         self.disc_history: list[dict[str, float]] = []
-        self._last_eval_step = 0
 
     # ----------------------------------------------------------------- construction
     def default_reward_net(self, observation_space, action_space) -> RewardNet:
@@ -539,18 +560,7 @@ class AdversarialTrainer:
             return self._loss_and_stats(expert, gen)[1]
 
     def _loss_and_stats(self, expert, gen) -> tuple[th.Tensor, dict[str, float]]:
-        le, lg = self.disc_logits(expert), self.disc_logits(gen)
-        logits = th.cat([le, lg])
-        labels = th.cat([th.ones_like(le), th.zeros_like(lg)])
-        loss = F.binary_cross_entropy_with_logits(logits, labels)
-        with th.no_grad():
-            acc_e = float((le > 0).float().mean())
-            acc_g = float((lg < 0).float().mean())
-            stats = {"disc_loss": float(loss.detach()), "disc_acc": (acc_e + acc_g) / 2,
-                     "disc_acc_expert": acc_e, "disc_acc_gen": acc_g,
-                     "disc_entropy": float(F.binary_cross_entropy_with_logits(
-                         logits, th.sigmoid(logits)))}
-        return loss, stats
+        return bce_disc_loss(self.disc_logits(expert), self.disc_logits(gen))
 
     def train_disc(self) -> dict[str, float]:
         """One discriminator Adam step on expert vs newest generator samples.
@@ -594,15 +604,10 @@ class AdversarialTrainer:
                             callback=callback, progress_bar=False, log_interval=10**9)
 
     # ----------------------------------------------------------------- protocol
-    def _save_best(self, path: str | None) -> None:
-        if path is not None:
-            self.gen_algo.save(path)
-
-    def evaluate(self) -> dict[str, float]:
-        """Evaluate the generator now (keeps the best checkpoint); returns the summary."""
-        summary, _ = self.tracker.evaluate(self.gen_algo, self.env_steps)
-        self._last_eval_step = self.env_steps
-        return summary
+    @property
+    def checkpoint(self) -> BaseAlgorithm:
+        """The generator (saved as the checkpoints)."""
+        return self.gen_algo
 
     def train(self, total_timesteps: int | None = None, progress: bool = False
               ) -> AdversarialTrainer:
@@ -615,10 +620,7 @@ class AdversarialTrainer:
         Returns:
             self.
         """
-        if total_timesteps is not None:
-            if int(total_timesteps) < 1:
-                raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
-            self.total_timesteps = int(total_timesteps)
+        self._set_budget(total_timesteps)
         t0 = time.time()
         while True:
             n = self._round_size()
@@ -639,23 +641,14 @@ class AdversarialTrainer:
             self.logger.record("time/env_steps", self.env_steps)
             self.logger.record("time/rounds", self.rounds)
             self.logger.record("time/fps", self.env_steps / max(time.time() - t0, 1e-9))
-            if self.eval_every and self.env_steps - self._last_eval_step >= self.eval_every:
-                self.evaluate()
+            self._evaluate_if_due()
             self.logger.dump(self.env_steps)
             if progress:
                 print(f"round {self.rounds} steps {self.env_steps} disc_loss "
                       f"{stats['disc_loss']:.3f} acc {stats['disc_acc']:.2f}", flush=True)
-        if self._last_eval_step != self.env_steps or self.tracker.best is None:
-            self.evaluate()
+        if self._finish():
             self.logger.dump(self.env_steps)
-        if self.log_dir is not None:
-            self.gen_algo.save(os.path.join(self.log_dir, "final_model.zip"))
         return self
-
-    @property
-    def policy(self):
-        """The generator's SB3 policy."""
-        return self.gen_algo.policy
 
     def close(self) -> None:
         """Close the envs and the logger."""
