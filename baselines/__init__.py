@@ -7,6 +7,9 @@
   (SB3 generator, PPO by default or SAC);
 * :class:`~baselines.bco.BCO`: BCO(alpha), an inverse dynamics model fit on the learner's own
   projected interaction, then BC on the inferred actions, iterated;
+* :class:`~baselines.sail.SAIL` (PPO), :class:`~baselines.opolo.OPOLO` (TD3),
+  :class:`~baselines.cfil.CFIL` (SAC; CFIL-s / CFIL-sa) and :class:`~baselines.difo.DIFO` (SAC):
+  the learning-from-observation baselines of ``docs/baselines_wave2.md``;
 * :func:`~baselines.evaluation.evaluate_policy`: return / success rate, ``d_dtw`` and projection
   rate in the constrained (projecting) env;
 * :mod:`baselines.runner` and ``acil compare``: the resumable grid and the paper's table.
@@ -24,6 +27,10 @@ from typing import Any
 _EXPORTS = {
     "BC": "baselines.bc",
     "BCO": "baselines.bco",
+    "SAIL": "baselines.sail",
+    "OPOLO": "baselines.opolo",
+    "CFIL": "baselines.cfil",
+    "DIFO": "baselines.difo",
     "GAIL": "baselines.adversarial",
     "GAIfO": "baselines.adversarial",
     "AIRL": "baselines.adversarial",

@@ -39,8 +39,8 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--tasks", type=_csv, default=["M+B"], help="comma list of task labels "
                    "or ids (default M+B)")
     p.add_argument("--methods", type=_csv, default=["bc", "gail", "gaifo", "airl", "bco"],
-                   help="comma list of bc,gail,gaifo,airl,bco,dtwil (dtwil = bc on the "
-                   "surrogate data)")
+                   help="comma list of bc,gail,gaifo,airl,bco,sail,opolo,cfil_s,cfil_sa,difo,"
+                   "dtwil (dtwil = bc on the surrogate data)")
     p.add_argument("--data", type=_csv, default=["original"],
                    help="comma list of original,surrogate")
     p.add_argument("--seeds", type=int, default=3, help="number of seeds (0..N-1)")

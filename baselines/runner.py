@@ -12,7 +12,8 @@ score), re-evaluated on ``final_episodes`` fresh random initial states (reset se
 seeds). ``d_dtw`` is always measured against the task's *original* expert demonstrations,
 whatever the training data, so every method is scored alike.
 
-Methods: ``bc``, ``gail``, ``gaifo``, ``airl``, ``bco``, and ``dtwil``, which *is* ``bc`` trained
+Methods: ``bc``, ``gail``, ``gaifo``, ``airl``, ``bco``, ``sail``, ``opolo``, ``cfil_s``,
+``cfil_sa``, ``difo`` (:data:`WAVE2_LEARNERS`), and ``dtwil``, which *is* ``bc`` trained
 on the DTWIL surrogate data (so ``dtwil`` always uses ``data="surrogate"`` and shares its run
 with ``bc``/``surrogate``; the table says so).
 
@@ -42,11 +43,19 @@ import numpy as np
 
 from acgym.errors import ACILError, DatasetError
 
-METHODS = ("bc", "gail", "gaifo", "airl", "bco", "dtwil")
+METHODS = ("bc", "gail", "gaifo", "airl", "bco", "dtwil", "sail", "opolo", "cfil_s", "cfil_sa",
+           "difo")
+#: The second wave of learners (``docs/baselines_wave2.md``): method -> (module, class, kwargs).
+WAVE2_LEARNERS = {"sail": ("baselines.sail", "SAIL", {}),
+                  "opolo": ("baselines.opolo", "OPOLO", {}),
+                  "cfil_s": ("baselines.cfil", "CFIL", {"inputs": "s"}),
+                  "cfil_sa": ("baselines.cfil", "CFIL", {"inputs": "sa"}),
+                  "difo": ("baselines.difo", "DIFO", {})}
 DATA_KINDS = ("original", "surrogate")
 #: Display names (rows of the table), in the table's order.
 METHOD_NAMES = {"bc": "BC", "bco": "BCO", "gail": "GAIL", "gaifo": "GAIfO", "airl": "AIRL",
-                "dtwil": "DTWIL (BC on surrogate)"}
+                "dtwil": "DTWIL (BC on surrogate)", "sail": "SAIL", "opolo": "OPOLO",
+                "cfil_s": "CFIL-s", "cfil_sa": "CFIL-sa", "difo": "DIFO"}
 #: Expert dataset of each base env (the "original" data and the ``d_dtw`` reference).
 EXPERT_DATASETS = {"ACIL/Maze2d-v0": "acil/maze2d-expert-v0",
                    "ACIL/Hopper-v0": "acil/hopper-expert-v0",
@@ -312,6 +321,14 @@ def _train_online(spec: RunSpec, config: CompareConfig, train, experts, run_dir:
 
         learner = BCO(spec.task, train, **common, **kwargs)
         load = lambda p: BC.load_policy(p, device="cpu")  # noqa: E731
+    elif spec.method in WAVE2_LEARNERS:
+        import importlib
+
+        module, name, extra = WAVE2_LEARNERS[spec.method]
+        cls = getattr(importlib.import_module(module), name)
+        learner = cls(spec.task, train, eval_every=config.eval_every, **common,
+                      **{**extra, **kwargs})
+        load = lambda p: cls.load_policy(p, device="cpu")  # noqa: E731
     else:
         from baselines.adversarial import AIRL, GAIL, GAIfO
 
@@ -517,7 +534,8 @@ def render_table(results: Sequence[dict[str, Any]], tasks: Sequence[str] | None 
         ``(markdown, csv_rows)``; ``csv_rows[0]`` is the header.
     """
     agg = aggregate(results)
-    order = {"bc": 0, "bco": 1, "gail": 2, "gaifo": 3, "airl": 4}
+    order = {"bc": 0, "bco": 1, "gail": 2, "gaifo": 3, "airl": 4, "opolo": 5, "cfil_s": 6,
+             "cfil_sa": 7, "sail": 8, "difo": 9}
     task_order = ["M+B", "M+O", "H+B", "H+M", "HC+B", "HC+O", "W+B", "W+L2"]
     present = {t for _, t in agg}
     if tasks is None:
