@@ -156,7 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--experts", default=None, help="expert dataset id or file (default: the "
                    "shipped acil/<env>-expert-v0)")
     p.add_argument("--n-experts", type=int, default=None, help="use the first N expert demos")
-    p.add_argument("--profile", default="paper", choices=["quick", "paper"])
+    p.add_argument("--profile", default="paper", choices=["quick", "medium", "paper"])
     p.add_argument("--budget", type=int, default=None, help="total env steps (paper: 50000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")

@@ -76,12 +76,19 @@ class DTWILConfig:
 
 
 #: Named settings. ``quick``: a few minutes on a laptop CPU (tests, ``acil demo``);
-#: ``paper``: PETS-like planner at the paper's 50K budget.
+#: ``medium``: about a tenth of the paper planner's cost per step, half its budget, for the
+#: MuJoCo tasks on a 2-core CPU (``docs/results/dtwil.md``); ``paper``: PETS-like planner at the
+#: paper's 50K budget.
 PROFILES: dict[str, dict] = {
     "quick": {
         "budget": 3000,
         "planner": {"horizon": 10, "population": 100, "elites": 10, "cem_iterations": 3},
         "model": {"ensemble_size": 5, "hidden": 64, "n_layers": 2, "epochs": 30},
+    },
+    "medium": {
+        "budget": 25_000,
+        "planner": {"horizon": 15, "population": 200, "elites": 20, "cem_iterations": 3},
+        "model": {"ensemble_size": 5, "hidden": 200, "n_layers": 3, "epochs": 30},
     },
     "paper": {"budget": 50_000},
 }
