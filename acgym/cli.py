@@ -6,6 +6,7 @@ Each subcommand is a thin layer over a library function; run ``acil <cmd> --help
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -59,12 +60,30 @@ def _load_experts(source: str | None, task: str, n: int | None):
     return trajs[:n] if n else trajs
 
 
+def _settings(pairs, flag: str) -> dict:
+    """``["horizon=40", "termination_penalty=10"]`` -> ``{"horizon": 40, ...}`` (JSON values;
+    bare words stay strings)."""
+    out = {}
+    for pair in pairs or ():
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ACILError(f"{flag} takes KEY=VALUE, got {pair!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+        if isinstance(out[key], list):
+            out[key] = tuple(out[key])
+    return out
+
+
 def _cmd_surrogate(args) -> int:
     from surrogate.dtwil import generate_surrogates, make_config
     from surrogate.export import write_surrogates
 
     config = make_config(args.task, args.profile, budget=args.budget, seed=args.seed,
-                         device=args.device)
+                         device=args.device, planner=_settings(args.planner, "--planner"),
+                         model=_settings(args.model, "--model"))
     experts = _load_experts(args.experts, args.task, args.n_experts)
     result = generate_surrogates(config, experts, Path(args.out) / "dtwil", resume=args.resume)
     paths = write_surrogates(result, args.out, command="acil " + " ".join(sys.argv[1:]),
@@ -162,6 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="auto")
     p.add_argument("--out", required=True, help="run folder (checkpoint + datasets)")
     p.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
+    p.add_argument("--planner", action="append", metavar="KEY=VALUE", help="override a "
+                   "PlannerConfig setting of the profile, e.g. --planner horizon=40 --planner "
+                   "termination_penalty=10 (repeatable)")
+    p.add_argument("--model", action="append", metavar="KEY=VALUE", help="override a "
+                   "ModelConfig setting, e.g. --model hidden=200 (repeatable)")
     p.set_defaults(func=_cmd_surrogate)
 
     p = sub.add_parser("demo", help="quick DTWIL vs projected BC on Maze2d-MB (minutes)")

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import gymnasium as gym
@@ -31,6 +31,7 @@ from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
 from surrogate.models import ProbabilisticEnsemble
 from surrogate.planning.alignment import AlignmentController, PlannerConfig
+from surrogate.planning.termination import termination_fn
 
 
 @dataclass
@@ -68,8 +69,18 @@ class DTWILConfig:
     @classmethod
     def from_dict(cls, data: dict) -> DTWILConfig:
         data = dict(data)
-        planner = PlannerConfig(**data.pop("planner", {}))
-        model = ModelConfig(**data.pop("model", {}))
+        sections = {}
+        for name, section in (("planner", PlannerConfig), ("model", ModelConfig)):
+            values = dict(data.pop(name, {}))
+            known = {f.name for f in fields(section)}
+            unknown = sorted(set(values) - known)
+            if unknown:
+                raise ACILError(f"unknown {name} setting(s) {unknown}; choose from "
+                                f"{sorted(known)}")
+            if isinstance(values.get("state_indices"), list):
+                values["state_indices"] = tuple(values["state_indices"])
+            sections[name] = section(**values)
+        planner, model = sections["planner"], sections["model"]
         if isinstance(data.get("bound"), list):
             data["bound"] = tuple(data["bound"])
         return cls(**data, planner=planner, model=model)
@@ -249,7 +260,9 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
     rollouts: list[Trajectory] = []
     if state_path.exists():
         saved = json.loads(state_path.read_text())
-        if saved["config"] != json.loads(json.dumps(asdict(config))):
+        # fill settings added since the checkpoint was written with their defaults
+        saved_config = asdict(DTWILConfig.from_dict(saved["config"]))
+        if json.loads(json.dumps(saved_config)) != json.loads(json.dumps(asdict(config))):
             raise ACILError(f"the checkpoint in {out} was made with another config; "
                             "resume with the same settings or use a new folder")
         run = RunState(**saved["run"])
@@ -264,6 +277,9 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
     metric_norm = metric_normalizer([t.obs for t in experts])
     env = gym.make(spec.id, bound=config.bound) if config.bound is not None else gym.make(spec.id)
     constraint = env.get_wrapper_attr("constraint")
+    terminal = termination_fn(spec.base_id)
+    if config.planner.termination_penalty > 0 and terminal is None:
+        log(f"note: {spec.base_id} never terminates; termination_penalty has no effect")
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -291,7 +307,8 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
                            seed=config.seed * 1_000_003 + it)
         t_fit = time.time() - t0
         controller = AlignmentController(model, constraint, expert.obs, expert.acts,
-                                         config.planner, seed=config.seed * 1_000_003 + it)
+                                         config.planner, seed=config.seed * 1_000_003 + it,
+                                         termination_fn=terminal)
         cap = min(math.ceil(config.episode_cap * len(expert.acts)),
                   config.budget - run.env_steps)
         traj, summary = align_episode(env, controller, expert, cap,

@@ -126,3 +126,64 @@ def test_resume_equals_uninterrupted(tmp_path):
         generate_surrogates(
             _tiny_config(budget=61), experts, tmp_path / "split", progress=False, resume=True
         )
+
+
+def test_hopper_termination_function_matches_the_env():
+    import gymnasium as gym
+
+    from surrogate.planning.termination import hopper_unhealthy, termination_fn
+
+    assert termination_fn("ACIL/HalfCheetah-v0") is None
+    assert termination_fn("ACIL/Hopper-v0") is hopper_unhealthy
+    env = gym.make("ACIL/Hopper-v0")
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(400):
+        obs, _, terminated, _, _ = env.step(rng.uniform(-1, 1, 3))
+        assert bool(hopper_unhealthy(torch.as_tensor(obs))) == terminated
+        if terminated:
+            break
+    assert terminated  # random torques topple the hopper within 400 steps
+    env.close()
+
+
+def test_termination_penalty_counts_states_from_the_first_predicted_termination():
+    def below_zero(obs):  # "terminates" once the first coordinate is negative
+        return obs[..., 0] < 0
+
+    cfg = PlannerConfig(horizon=4, population=2, erc_beta=0.0, termination_penalty=3.0)
+    objective = AlignmentObjective(IntegratorModel(), Box(2, 1.0), cfg,
+                                   termination_fn=below_zero)
+    objective.samples_are_feasible = True
+    objective.reset_step(torch.zeros(2), torch.zeros(3, 2), None)
+    samples = torch.zeros(2, 4, 2)
+    samples[0, :, 0] = 0.1                       # never terminates
+    samples[1, :, 0] = torch.tensor([0.1, -0.3, 0.5, 0.1])  # s_2 < 0, then recovers: still ended
+    states, _ = objective.rollout(samples, redraw=None)
+    torch.testing.assert_close(objective.termination_costs(states), torch.tensor([0.0, 9.0]))
+    costs_with, _ = objective(samples, redraw=None)
+    plain = AlignmentObjective(IntegratorModel(), Box(2, 1.0),
+                               PlannerConfig(horizon=4, population=2, erc_beta=0.0))
+    plain.samples_are_feasible = True
+    plain.reset_step(torch.zeros(2), torch.zeros(3, 2), None)
+    costs_without, _ = plain(samples, redraw=None)
+    torch.testing.assert_close(costs_with - costs_without, torch.tensor([0.0, 9.0]),
+                               check_dtype=False)
+    with pytest.raises(ACILError, match="termination_penalty"):
+        AlignmentObjective(IntegratorModel(), Box(2, 1.0),
+                           PlannerConfig(horizon=4, population=2, termination_penalty=-1.0))
+
+
+def test_unknown_planner_settings_are_named():
+    with pytest.raises(ACILError, match="unknown planner setting.*horizn"):
+        make_config("M+B", "quick", planner={"horizn": 3})
+
+
+def test_cli_planner_overrides_parse_json_values():
+    from acgym.cli import _settings
+
+    assert _settings(["horizon=40", "termination_penalty=10", "objective=l2",
+                      "state_indices=[0,1]"], "--planner") == {
+        "horizon": 40, "termination_penalty": 10, "objective": "l2", "state_indices": (0, 1)}
+    with pytest.raises(ACILError, match="--planner takes KEY=VALUE"):
+        _settings(["horizon"], "--planner")

@@ -17,6 +17,9 @@ Per real step ``t`` with current state ``s_t`` and progression ``t_pg``:
    ``p mod E``). The candidate sequence ``[s_0, s_1, ..., s_H]`` (``H + 1`` states) is scored by
    DTW against the expert segment ``s_e[t_pg : t_pg + H]``, both min-max normalised by the
    expert trajectory's range.
+   Optionally (``termination_penalty > 0``, off in the paper's setting) every predicted state
+   from the first one at which the env's termination function fires adds the penalty, so
+   that sequences predicted to fall (Hopper) lose to ones that stay healthy.
 4. The first action of the lowest-cost sequence is executed. The progression of that sequence
    (from the warping path against the segment without its final state,
    :func:`acgym.dtw.progression`, first planned state at index 1) advances ``t_pg``.
@@ -64,6 +67,10 @@ class PlannerConfig:
     """Planned actions executed per plan (paper: 1 beats 3 or 5)."""
     state_indices: tuple[int, ...] | None = None
     """Observation entries compared by the objective and the progression (default: all)."""
+    termination_penalty: float = 0.0
+    """Cost added per predicted state at or after a predicted termination (the env's own
+    termination function, ``surrogate.planning.termination``); 0 (default, the paper's
+    objective) disables it. Only envs that terminate (Hopper) are affected."""
     model_dtype: str = "float32"
     """Precision of the dynamics network inside the planner: ``"float32"`` or ``"bfloat16"``
     (several times faster on CPUs with AMX/AVX-512-BF16 and on GPUs; see
@@ -82,7 +89,7 @@ class AlignmentObjective:
 
     def __init__(self, model: ProbabilisticEnsemble, constraint: Constraint,
                  config: PlannerConfig, generator: torch.Generator | None = None,
-                 normalizer=None):
+                 normalizer=None, termination_fn=None):
         if config.population % model.ensemble_size:
             raise ACILError(f"population ({config.population}) must be a multiple of the "
                             f"ensemble size ({model.ensemble_size}) for TS-inf propagation")
@@ -94,6 +101,9 @@ class AlignmentObjective:
         predictor = getattr(model, "predictor", None)
         self._step = predictor(getattr(torch, config.model_dtype)) if predictor else model.step
         self._normalizer = normalizer
+        if config.termination_penalty < 0:
+            raise ACILError(f"termination_penalty must be >= 0, got {config.termination_penalty}")
+        self._termination_fn = termination_fn if config.termination_penalty > 0 else None
         #: True when the CEM bounds already are the feasible set (box constraints): the samples
         #: need no rejection step
         self.samples_are_feasible = False
@@ -167,10 +177,18 @@ class AlignmentObjective:
             costs, advance = torch.from_numpy(costs), torch.from_numpy(advance)
         else:
             costs, advance = batched_dtw(z, self.segment, return_progression=True, first=1)
+        if self._termination_fn is not None:
+            costs = costs + self.termination_costs(states).to(costs.dtype)
         i = int(torch.argmin(costs))
         if float(costs[i]) < self.best_cost:
             self.best_cost, self.best_advance = float(costs[i]), int(advance[i])
         return costs, used
+
+    def termination_costs(self, states: torch.Tensor) -> torch.Tensor:
+        """``termination_penalty`` times the number of predicted states ``states[:, 1:]`` at or
+        after the first predicted termination, ``(P,)``."""
+        ended = torch.cumsum(self._termination_fn(states[:, 1:]).int(), dim=1) > 0
+        return self.config.termination_penalty * ended.sum(1).float()
 
     def normalize(self, states: torch.Tensor) -> torch.Tensor:
         """States as the objective compares them (selected entries, min-max normalised)."""
@@ -187,11 +205,13 @@ class AlignmentController:
         expert_actions: ``(T, A)`` expert (unconstrained) actions, for ERC.
         config: planner settings.
         seed: seeds the CEM sampler and the model noise.
+        termination_fn: the env's termination function on observations (used only with
+            ``config.termination_penalty > 0``; see ``surrogate.planning.termination``).
     """
 
     def __init__(self, model: ProbabilisticEnsemble, constraint: Constraint,
                  expert_obs: np.ndarray, expert_actions: np.ndarray, config: PlannerConfig,
-                 seed: int = 0):
+                 seed: int = 0, termination_fn=None):
         dev = model.device
         self.config, self.constraint = config, constraint
         self.generator = torch.Generator(device=dev).manual_seed(seed)
@@ -213,7 +233,7 @@ class AlignmentController:
             return (x.index_select(-1, idx) - low) * scale
 
         self.objective = AlignmentObjective(model, constraint, config, self.generator,
-                                            normalizer)
+                                            normalizer, termination_fn)
         lower, upper = -1.0, 1.0
         if isinstance(constraint, Box):
             # the feasible set is the sampling box itself: sample inside it, no rejection
