@@ -1,0 +1,122 @@
+"""DTW alignment with *perfect* dynamics: is a failure the learned model's or the objective's?
+
+Runs DTWIL's MPC (``AlignmentController``) on one expert demo of a MuJoCo task with the
+simulator itself as the planner's model (each candidate is rolled out by setting the MuJoCo
+state from the predicted observation and stepping it), then prints how far the real constrained
+episode followed the expert (steps, progression ``t_pg``, return, why it ended). Slow (a Python
+loop over candidates): about 1 s per real step for horizon 15 and population 100.
+
+    python scripts/oracle_alignment.py --task H+B --horizon 15 --population 100 --iterations 3
+    python scripts/oracle_alignment.py --task H+B --horizon 40 --termination-penalty 10
+    python scripts/oracle_alignment.py --task H+B --expert-policy   # projected SAC expert
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import torch
+
+import acgym  # noqa: F401  (registers the tasks)
+import acgym.datasets as datasets
+from acgym.tasks import get_task
+from surrogate.dtwil import reset_to_expert_start
+from surrogate.planning.alignment import AlignmentController, PlannerConfig
+from surrogate.planning.termination import termination_fn
+
+EXPERTS = {"ACIL/Hopper-v0": ("acil/hopper-expert-v0", "hopper"),
+           "ACIL/HalfCheetah-v0": ("acil/halfcheetah-expert-v0", "halfcheetah")}
+
+
+class SimulatorModel:
+    """The MuJoCo simulator in the dynamics ensemble's interface (one "member")."""
+
+    ensemble_size = 1
+    device = torch.device("cpu")
+
+    def __init__(self, base_env, velocity_clip: float | None):
+        self.model, self.data = base_env.model, mujoco.MjData(base_env.model)
+        self.frame_skip = base_env.frame_skip
+        self.obs_dim = base_env.observation_space.shape[0]
+        self.velocity_clip = velocity_clip
+
+    def step(self, obs: torch.Tensor, act: torch.Tensor, generator=None) -> torch.Tensor:
+        """``(..., obs_dim), (..., A)`` -> next observations ``(..., obs_dim)``."""
+        states = obs.reshape(-1, obs.shape[-1]).double().numpy()
+        actions = act.reshape(-1, act.shape[-1]).double().numpy()
+        out = np.empty_like(states)
+        k = self.model.nq - 1  # x position is not observed
+        d = self.data
+        for i in range(len(states)):
+            d.qpos[0], d.qpos[1:], d.qvel[:] = 0.0, states[i, :k], states[i, k:]
+            d.ctrl[:] = actions[i]
+            mujoco.mj_forward(self.model, d)
+            for _ in range(self.frame_skip):
+                mujoco.mj_step(self.model, d)
+            qvel = d.qvel if self.velocity_clip is None else np.clip(d.qvel, -self.velocity_clip,
+                                                                     self.velocity_clip)
+            out[i, :k], out[i, k:] = d.qpos[1:], qvel
+        return torch.as_tensor(out, dtype=torch.float32).reshape(obs.shape)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="H+B")
+    parser.add_argument("--demo", type=int, default=0)
+    parser.add_argument("--horizon", type=int, default=15)
+    parser.add_argument("--population", type=int, default=100)
+    parser.add_argument("--iterations", type=int, default=3)
+    parser.add_argument("--erc-beta", type=float, default=0.05)
+    parser.add_argument("--termination-penalty", type=float, default=0.0)
+    parser.add_argument("--max-steps", type=int, default=1000)
+    parser.add_argument("--expert-policy", action="store_true",
+                        help="instead of planning, run the shipped SAC expert behind the "
+                        "projection (needs the expert zip)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    spec = get_task(args.task)
+    dataset, expert_name = EXPERTS[spec.base_id]
+    expert = list(datasets.load(dataset).trajectories)[args.demo]
+    env = gym.make(spec.id)
+    obs = reset_to_expert_start(env, expert, seed=0)
+    if args.expert_policy:
+        from stable_baselines3 import SAC
+
+        policy = SAC.load(f"acgym/data/experts/{expert_name}.zip", device="cpu")
+        act = lambda o: policy.predict(o, deterministic=True)[0]  # noqa: E731
+        controller = None
+    else:
+        cfg = PlannerConfig(horizon=args.horizon, population=args.population,
+                            elites=max(1, args.population // 10),
+                            cem_iterations=args.iterations, erc_beta=args.erc_beta,
+                            termination_penalty=args.termination_penalty)
+        clip = 10.0 if spec.base_id == "ACIL/Hopper-v0" else None
+        controller = AlignmentController(SimulatorModel(env.unwrapped, clip),
+                                         env.get_wrapper_attr("constraint"), expert.obs,
+                                         expert.acts, cfg, seed=0,
+                                         termination_fn=termination_fn(spec.base_id))
+        act = controller.act
+    start, ret, end, steps = time.time(), 0.0, "steps", 0
+    while steps < args.max_steps:
+        obs, reward, terminated, truncated, _ = env.step(act(obs))
+        steps += 1
+        ret += float(reward)
+        if terminated or truncated:
+            end = "terminated" if terminated else "truncated"
+            break
+        if controller is not None and controller.done:
+            end = "expert consumed"
+            break
+    print(json.dumps({"task": spec.label, "demo": args.demo, "steps": steps,
+                      "t_pg": None if controller is None else controller.t_pg,
+                      "return": round(ret, 1), "end": end, **vars(args),
+                      "seconds": round(time.time() - start, 1)}))
+
+
+if __name__ == "__main__":
+    main()
