@@ -85,7 +85,8 @@ def _cmd_surrogate(args) -> int:
                          device=args.device, planner=_settings(args.planner, "--planner"),
                          model=_settings(args.model, "--model"))
     experts = _load_experts(args.experts, args.task, args.n_experts)
-    result = generate_surrogates(config, experts, Path(args.out) / "dtwil", resume=args.resume)
+    result = generate_surrogates(config, experts, Path(args.out) / "dtwil", resume=args.resume,
+                                 max_iterations=args.max_iterations)
     paths = write_surrogates(result, args.out, command="acil " + " ".join(sys.argv[1:]),
                              experts_source=args.experts or "shipped expert demos")
     print(f"surrogate dataset: {paths['hdf5']} (Minari root {Path(args.out) / 'minari'})")
@@ -181,6 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="auto")
     p.add_argument("--out", required=True, help="run folder (checkpoint + datasets)")
     p.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
+    p.add_argument("--max-iterations", type=int, default=None, help="stop after N alignment "
+                   "episodes in this call (the run stays resumable); with --resume and 0, "
+                   "only write the datasets of the checkpoint as it is")
     p.add_argument("--planner", action="append", metavar="KEY=VALUE", help="override a "
                    "PlannerConfig setting of the profile, e.g. --planner horizon=40 --planner "
                    "termination_penalty=10 (repeatable)")
