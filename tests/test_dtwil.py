@@ -187,3 +187,19 @@ def test_cli_planner_overrides_parse_json_values():
         "horizon": 40, "termination_penalty": 10, "objective": "l2", "state_indices": (0, 1)}
     with pytest.raises(ACILError, match="--planner takes KEY=VALUE"):
         _settings(["horizon"], "--planner")
+
+
+def test_executing_the_cem_mean_follows_the_expert_and_stays_feasible():
+    obs, acts = _line_expert()
+    cfg = PlannerConfig(horizon=6, population=64, elites=8, cem_iterations=4, erc_beta=0.0,
+                        action_choice="mean")
+    ctl = AlignmentController(IntegratorModel(), Box(2, 0.2), obs, acts, cfg, seed=0)
+    state = obs[0].copy()
+    for _ in range(15):
+        action = ctl.act(state)
+        assert np.all(np.abs(action) <= 0.2 + 1e-9)
+        state = state + action
+    assert ctl.t_pg >= 12
+    with pytest.raises(ACILError, match="action_choice"):
+        AlignmentController(IntegratorModel(), Box(2, 0.2), obs, acts,
+                            PlannerConfig(horizon=6, population=64, action_choice="median"))

@@ -67,6 +67,10 @@ class PlannerConfig:
     """Planned actions executed per plan (paper: 1 beats 3 or 5)."""
     state_indices: tuple[int, ...] | None = None
     """Observation entries compared by the objective and the progression (default: all)."""
+    action_choice: str = "best"
+    """Which plan's first action is executed: ``"best"``, the lowest-cost sampled sequence (the
+    paper, section 4), or ``"mean"``, the final CEM mean (PETS / mbrl-lib's
+    ``return_mean_elites``), which gives smoother surrogate actions."""
     termination_penalty: float = 0.0
     """Cost added per predicted state at or after a predicted termination (the env's own
     termination function, ``surrogate.planning.termination``); 0 (default, the paper's
@@ -232,6 +236,9 @@ class AlignmentController:
             """``(..., obs_dim)`` -> ``(..., len(state_indices))`` min-max normalised."""
             return (x.index_select(-1, idx) - low) * scale
 
+        if config.action_choice not in ("best", "mean"):
+            raise ACILError(f"action_choice must be 'best' or 'mean', got "
+                            f"{config.action_choice!r}")
         self.objective = AlignmentObjective(model, constraint, config, self.generator,
                                             normalizer, termination_fn)
         lower, upper = -1.0, 1.0
@@ -254,8 +261,9 @@ class AlignmentController:
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Plan from the real state ``obs (obs_dim,)``; return the action to execute ``(A,)``
         (feasible at ``obs``) and advance the progression."""
-        if self._queue:
-            return self._queue.pop(0)
+        if self._queue:  # k-step execution: planned at predicted states, made feasible here
+            c = self.constraint
+            return c.project(obs if c.needs_obs else None, self._queue.pop(0))
         cfg = self.config
         dev = self._mean.device
         state = torch.as_tensor(obs, dtype=torch.float32, device=dev)
@@ -264,9 +272,11 @@ class AlignmentController:
         erc = self.expert_actions[self.t_pg: self.t_pg + cfg.erc_horizon]
         self.objective.reset_step(state, segment, erc if len(erc) else None)
         result = self.cem.optimize(self.objective, self._mean)
-        plan = result.best_actions.double().cpu().numpy()
-        # the first action was made feasible at the predicted s_0, which is the real state;
-        # re-project in float64 so that float32 rounding cannot leave it a hair outside
+        chosen = result.mean if cfg.action_choice == "mean" else result.best_actions
+        plan = chosen.double().cpu().numpy()
+        # the first action was made feasible at the predicted s_0, which is the real state (the
+        # CEM mean is a convex mix of such actions and the previous mean); re-project in
+        # float64 so that float32 rounding cannot leave it a hair outside
         first = plan[: cfg.execute_steps]
         c = self.constraint
         first[0] = c.project(obs if c.needs_obs else None, first[0])
