@@ -1,0 +1,69 @@
+"""BC on several datasets of one task over several BC seeds, evaluated behind the projection.
+
+The DTWIL table trains one BC per run seed; BC on five 1000-step demos varies a lot between
+seeds, so this script separates that variance from the data's:
+
+    python scripts/bc_seeds.py --task HC+B --data acil/halfcheetah-expert-v0 \\
+        results/surrogates/hcb_medium_s0.hdf5 --bc-seeds 0 1 2 --episodes 10 \\
+        --out docs/results/dtwil_hcb_bc_seeds.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import acgym.datasets as datasets
+from acgym.dtw import metric_normalizer
+from acgym.io_utils import atomic_path
+from acgym.tasks import get_task
+from baselines.evaluation import evaluate_policy
+from surrogate.report import EVAL_SEED, _bc_policy
+
+EXPERTS = {"ACIL/Maze2d-v0": "acil/maze2d-expert-v0", "ACIL/Hopper-v0": "acil/hopper-expert-v0",
+           "ACIL/HalfCheetah-v0": "acil/halfcheetah-expert-v0"}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--data", nargs="+", required=True)
+    parser.add_argument("--bc-seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--bc-batches", type=int, default=10_000)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    spec = get_task(args.task)
+    experts = list(datasets.load(EXPERTS[spec.base_id]).trajectories)
+    normalizer = metric_normalizer([t.obs for t in experts])
+    env = gym.make(spec.id)
+    rows = []
+    for data in args.data:
+        demos = list(datasets.load(data).trajectories)
+        for seed in args.bc_seeds:
+            policy = _bc_policy(env, demos, seed, args.bc_batches)
+            s = evaluate_policy(policy, spec.id, n_episodes=args.episodes, seed=EVAL_SEED,
+                                expert_trajectories=experts, normalizer=normalizer).summary()
+            row = {"data": data, "bc_seed": seed, "score": s["score"],
+                   "d_dtw": s["d_dtw_mean"], "projection_rate": s["projection_rate"]}
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    print(f"| data ({spec.label}) | score, mean ± std over BC seeds | d_DTW |")
+    print("|---|---|---|")
+    for data in args.data:
+        sc = np.array([r["score"] for r in rows if r["data"] == data])
+        dd = np.array([r["d_dtw"] for r in rows if r["data"] == data])
+        print(f"| {data} | {sc.mean():.0f} ± {sc.std():.0f} | {dd.mean():.0f} ± {dd.std():.0f} |")
+    if args.out:
+        with atomic_path(Path(args.out)) as tmp:
+            Path(tmp).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
