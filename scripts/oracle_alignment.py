@@ -8,6 +8,7 @@ loop over candidates): about 1 s per real step for horizon 15 and population 100
 
     python scripts/oracle_alignment.py --task H+B --horizon 15 --population 100 --iterations 3
     python scripts/oracle_alignment.py --task H+B --horizon 40 --termination-penalty 10
+    python scripts/oracle_alignment.py --task H+B --state-indices 0,1,2,3,4,5,6,7
     python scripts/oracle_alignment.py --task H+B --expert-policy   # projected SAC expert
 """
 
@@ -73,6 +74,8 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--erc-beta", type=float, default=0.05)
     parser.add_argument("--termination-penalty", type=float, default=0.0)
+    parser.add_argument("--state-indices", default=None,
+                        help="comma list of observation entries the DTW compares (default all)")
     parser.add_argument("--max-steps", type=int, default=1000)
     parser.add_argument("--expert-policy", action="store_true",
                         help="instead of planning, run the shipped SAC expert behind the "
@@ -94,7 +97,9 @@ def main() -> None:
         cfg = PlannerConfig(horizon=args.horizon, population=args.population,
                             elites=max(1, args.population // 10),
                             cem_iterations=args.iterations, erc_beta=args.erc_beta,
-                            termination_penalty=args.termination_penalty)
+                            termination_penalty=args.termination_penalty,
+                            state_indices=None if args.state_indices is None else tuple(
+                                int(i) for i in args.state_indices.split(",")))
         clip = 10.0 if spec.base_id == "ACIL/Hopper-v0" else None
         controller = AlignmentController(SimulatorModel(env.unwrapped, clip),
                                          env.get_wrapper_attr("constraint"), expert.obs,
