@@ -23,10 +23,8 @@ from acgym.dtw import metric_normalizer
 from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
 from baselines.evaluation import evaluate_policy
+from baselines.runner import EXPERT_DATASETS
 from surrogate.report import EVAL_SEED, _bc_policy
-
-EXPERTS = {"ACIL/Maze2d-v0": "acil/maze2d-expert-v0", "ACIL/Hopper-v0": "acil/hopper-expert-v0",
-           "ACIL/HalfCheetah-v0": "acil/halfcheetah-expert-v0"}
 
 
 def main() -> None:
@@ -40,7 +38,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     spec = get_task(args.task)
-    experts = list(datasets.load(EXPERTS[spec.base_id]).trajectories)
+    experts = list(datasets.load(EXPERT_DATASETS[spec.base_id]).trajectories)
     normalizer = metric_normalizer([t.obs for t in experts])
     env = gym.make(spec.id)
     rows = []

@@ -26,12 +26,13 @@ import torch
 import acgym  # noqa: F401  (registers the tasks)
 import acgym.datasets as datasets
 from acgym.tasks import get_task
+from baselines.runner import EXPERT_DATASETS
 from surrogate.dtwil import reset_to_expert_start
 from surrogate.planning.alignment import AlignmentController, PlannerConfig
 from surrogate.planning.termination import termination_fn
 
-EXPERTS = {"ACIL/Hopper-v0": ("acil/hopper-expert-v0", "hopper"),
-           "ACIL/HalfCheetah-v0": ("acil/halfcheetah-expert-v0", "halfcheetah")}
+#: the shipped SAC expert policy of each MuJoCo base env (acgym/data/experts/NAME.zip)
+EXPERT_POLICIES = {"ACIL/Hopper-v0": "hopper", "ACIL/HalfCheetah-v0": "halfcheetah"}
 
 
 class SimulatorModel:
@@ -83,8 +84,10 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     spec = get_task(args.task)
-    dataset, expert_name = EXPERTS[spec.base_id]
-    expert = list(datasets.load(dataset).trajectories)[args.demo]
+    if spec.base_id not in EXPERT_POLICIES:
+        raise SystemExit(f"{args.task}: only the MuJoCo tasks (Hopper, HalfCheetah) are supported")
+    expert_name = EXPERT_POLICIES[spec.base_id]
+    expert = list(datasets.load(EXPERT_DATASETS[spec.base_id]).trajectories)[args.demo]
     env = gym.make(spec.id)
     obs = reset_to_expert_start(env, expert, seed=0)
     if args.expert_policy:
