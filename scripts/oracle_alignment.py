@@ -10,6 +10,7 @@ loop over candidates): about 1 s per real step for horizon 15 and population 100
     python scripts/oracle_alignment.py --task H+B --horizon 40 --termination-penalty 10
     python scripts/oracle_alignment.py --task H+B --state-indices 0,1,2,3,4,5,6,7
     python scripts/oracle_alignment.py --task H+B --expert-policy   # projected SAC expert
+    python scripts/oracle_alignment.py --task M+B --horizon 30 --max-steps 600
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import torch
 
 import acgym  # noqa: F401  (registers the tasks)
 import acgym.datasets as datasets
+from acgym.envs.maze import VELOCITY_CLIP
 from acgym.tasks import get_task
 from baselines.runner import EXPERT_DATASETS
 from surrogate.dtwil import reset_to_expert_start
@@ -36,7 +38,8 @@ EXPERT_POLICIES = {"ACIL/Hopper-v0": "hopper", "ACIL/HalfCheetah-v0": "halfcheet
 
 
 class SimulatorModel:
-    """The MuJoCo simulator in the dynamics ensemble's interface (one "member")."""
+    """The MuJoCo simulator of Hopper / HalfCheetah in the dynamics ensemble's interface (one
+    "member")."""
 
     ensemble_size = 1
     device = torch.device("cpu")
@@ -66,6 +69,37 @@ class SimulatorModel:
         return torch.as_tensor(out, dtype=torch.float32).reshape(obs.shape)
 
 
+class MazeSimulatorModel:
+    """PointMaze's MuJoCo model in the ensemble's interface: observation ``[x, y, vx, vy, gx, gy]``
+    is ``qpos``, ``qvel`` and the fixed goal; velocities are clipped to +-5 before each step as
+    PointMaze does, and the ball collides with the walls."""
+
+    ensemble_size = 1
+    device = torch.device("cpu")
+
+    def __init__(self, maze_env):
+        point_env = maze_env._maze_env.point_env
+        self.model, self.data = point_env.model, mujoco.MjData(point_env.model)
+        self.frame_skip = point_env.frame_skip
+        self.obs_dim = 6
+
+    def step(self, obs: torch.Tensor, act: torch.Tensor, generator=None) -> torch.Tensor:
+        """``(..., 6), (..., 2)`` -> next observations ``(..., 6)``."""
+        states = obs.reshape(-1, obs.shape[-1]).double().numpy()
+        actions = act.reshape(-1, act.shape[-1]).double().numpy()
+        out = states.copy()
+        d = self.data
+        for i in range(len(states)):
+            d.qpos[:2] = states[i, :2]
+            d.qvel[:2] = np.clip(states[i, 2:4], -VELOCITY_CLIP, VELOCITY_CLIP)
+            d.ctrl[:] = np.clip(actions[i], -1.0, 1.0)
+            mujoco.mj_forward(self.model, d)
+            for _ in range(self.frame_skip):
+                mujoco.mj_step(self.model, d)
+            out[i, :2], out[i, 2:4] = d.qpos[:2], d.qvel[:2]
+        return torch.as_tensor(out, dtype=torch.float32).reshape(obs.shape)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="H+B")
@@ -84,16 +118,20 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     spec = get_task(args.task)
-    if spec.base_id not in EXPERT_POLICIES:
-        raise SystemExit(f"{args.task}: only the MuJoCo tasks (Hopper, HalfCheetah) are supported")
-    expert_name = EXPERT_POLICIES[spec.base_id]
+    is_maze = spec.base_id == "ACIL/Maze2d-v0"
+    if spec.base_id not in EXPERT_POLICIES and not is_maze:
+        raise SystemExit(f"{args.task}: only Maze2d, Hopper and HalfCheetah are supported")
+    if args.expert_policy and is_maze:
+        raise SystemExit("--expert-policy: Maze2d has no shipped policy (its demos come from "
+                         "the D4RL waypoint controller)")
     expert = list(datasets.load(EXPERT_DATASETS[spec.base_id]).trajectories)[args.demo]
     env = gym.make(spec.id)
     obs = reset_to_expert_start(env, expert, seed=0)
     if args.expert_policy:
         from stable_baselines3 import SAC
 
-        policy = SAC.load(f"acgym/data/experts/{expert_name}.zip", device="cpu")
+        policy = SAC.load(f"acgym/data/experts/{EXPERT_POLICIES[spec.base_id]}.zip",
+                          device="cpu")
         act = lambda o: policy.predict(o, deterministic=True)[0]  # noqa: E731
         controller = None
     else:
@@ -104,7 +142,9 @@ def main() -> None:
                             state_indices=None if args.state_indices is None else tuple(
                                 int(i) for i in args.state_indices.split(",")))
         clip = 10.0 if spec.base_id == "ACIL/Hopper-v0" else None
-        controller = AlignmentController(SimulatorModel(env.unwrapped, clip),
+        model = (MazeSimulatorModel(env.unwrapped) if is_maze
+                 else SimulatorModel(env.unwrapped, clip))
+        controller = AlignmentController(model,
                                          env.get_wrapper_attr("constraint"), expert.obs,
                                          expert.acts, cfg, seed=0,
                                          termination_fn=termination_fn(spec.base_id))

@@ -105,18 +105,42 @@ PROFILES: dict[str, dict] = {
 }
 
 
+#: Planner settings one base env needs whatever the profile (applied before the caller's
+#: overrides). Maze2d: control at 100 Hz and, under M+B, a tenth of the expert's acceleration, so
+#: a 10-step (0.1 s) lookahead barely tells candidates apart: with the simulator as the model a
+#: horizon of 10 fails demo 0 and 30 reaches its goal, and with the learned ensemble the
+#: quick profile's surrogates reach the goal in 26 % of the demos at horizon 10 and in about
+#: three quarters at 30 (``docs/results/dtwil.md``).
+TASK_PLANNER_DEFAULTS: dict[str, dict] = {"ACIL/Maze2d-v0": {"horizon": 30}}
+
+
 def make_config(task: str, profile: str = "paper", **overrides) -> DTWILConfig:
-    """A :class:`DTWILConfig` from a profile, with keyword overrides (nested dicts for
-    ``planner`` and ``model``)."""
+    """A :class:`DTWILConfig` from a profile, the task's :data:`TASK_PLANNER_DEFAULTS` and
+    keyword overrides (nested dicts for ``planner`` and ``model``), later ones winning."""
     if profile not in PROFILES:
         raise ACILError(f"unknown profile {profile!r}; choose from {sorted(PROFILES)}")
     base = json.loads(json.dumps(PROFILES[profile]))
+    base_id = get_task(task).base_id
+    base.setdefault("planner", {}).update(TASK_PLANNER_DEFAULTS.get(base_id, {}))
     for key, value in overrides.items():
         if key in ("planner", "model"):
             base.setdefault(key, {}).update(value)
         elif value is not None:
             base[key] = value
     return DTWILConfig.from_dict({"task": task, **base})
+
+
+def _config_differences(saved: dict, current: dict, prefix: str = "") -> list[str]:
+    """``"key: checkpoint X, now Y"`` for every setting that differs (nested dicts flattened
+    to ``planner.horizon`` and so on)."""
+    out = []
+    for key in sorted(set(saved) | set(current)):
+        a, b = saved.get(key), current.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _config_differences(a, b, f"{prefix}{key}.")
+        elif a != b:
+            out.append(f"{prefix}{key}: checkpoint {a!r}, now {b!r}")
+    return out
 
 
 @dataclass
@@ -261,10 +285,13 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
     if state_path.exists():
         saved = json.loads(state_path.read_text())
         # fill settings added since the checkpoint was written with their defaults
-        saved_config = asdict(DTWILConfig.from_dict(saved["config"]))
-        if json.loads(json.dumps(saved_config)) != json.loads(json.dumps(asdict(config))):
-            raise ACILError(f"the checkpoint in {out} was made with another config; "
-                            "resume with the same settings or use a new folder")
+        saved_config = json.loads(json.dumps(asdict(DTWILConfig.from_dict(saved["config"]))))
+        current = json.loads(json.dumps(asdict(config)))
+        if saved_config != current:
+            diffs = _config_differences(saved_config, current)
+            raise ACILError(f"the checkpoint in {out} was made with another config ("
+                            + "; ".join(diffs) + "); resume with the same settings (e.g. "
+                            "--planner KEY=VALUE) or use a new folder")
         run = RunState(**saved["run"])
         run.best_dtw = [math.inf if v is None else v for v in run.best_dtw]
         _load_model_arrays(model, out / "model.npz")

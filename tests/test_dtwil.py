@@ -122,7 +122,7 @@ def test_resume_equals_uninterrupted(tmp_path):
     b = json.loads((tmp_path / "split" / "state.json").read_text())["run"]["history"]
     strip = [{k: v for k, v in h.items() if "seconds" not in k} for h in a]
     assert strip == [{k: v for k, v in h.items() if "seconds" not in k} for h in b]
-    with pytest.raises(ACILError, match="another config"):
+    with pytest.raises(ACILError, match="another config.*budget: checkpoint 60, now 61"):
         generate_surrogates(
             _tiny_config(budget=61), experts, tmp_path / "split", progress=False, resume=True
         )
@@ -172,6 +172,14 @@ def test_termination_penalty_counts_states_from_the_first_predicted_termination(
     with pytest.raises(ACILError, match="termination_penalty"):
         AlignmentObjective(IntegratorModel(), Box(2, 1.0),
                            PlannerConfig(horizon=4, population=2, termination_penalty=-1.0))
+
+
+def test_task_planner_defaults_sit_between_the_profile_and_the_overrides():
+    assert make_config("M+B", "quick").planner.horizon == 30  # Maze2d: TASK_PLANNER_DEFAULTS
+    assert make_config("M+B", "quick", planner={"horizon": 12}).planner.horizon == 12
+    assert make_config("H+B", "quick").planner.horizon == 10  # the profile's own value
+    with pytest.raises(ACILError):
+        make_config("X+Y", "quick")
 
 
 def test_unknown_planner_settings_are_named():
