@@ -107,11 +107,11 @@ PROFILES: dict[str, dict] = {
 
 #: Planner settings one base env needs whatever the profile (applied before the caller's
 #: overrides). Maze2d: control at 100 Hz and, under M+B, a tenth of the expert's acceleration, so
-#: a 10-step (0.1 s) lookahead barely tells candidates apart: with the simulator as the model a
-#: horizon of 10 fails demo 0 and 30 reaches its goal, and with the learned ensemble the
-#: quick profile's surrogates reach the goal in 26 % of the demos at horizon 10 and in about
-#: three quarters at 30 (``docs/results/dtwil.md``).
-TASK_PLANNER_DEFAULTS: dict[str, dict] = {"ACIL/Maze2d-v0": {"horizon": 30}}
+#: a 10-step (0.1 s) lookahead barely tells candidates apart. With the simulator as the model a
+#: horizon of 10 fails demo 0 and 30 reaches its goal; demo 1 takes 553 steps at horizon 30 and
+#: 477 at 50. With the learned ensemble (quick profile, 50K steps, seed 0) the surrogates reach
+#: the goal in 26 % / 63 % / 83 % of the demos at horizons 10 / 30 / 50 (``docs/results/dtwil.md``).
+TASK_PLANNER_DEFAULTS: dict[str, dict] = {"ACIL/Maze2d-v0": {"horizon": 50}}
 
 
 def make_config(task: str, profile: str = "paper", **overrides) -> DTWILConfig:

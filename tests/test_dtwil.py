@@ -175,7 +175,7 @@ def test_termination_penalty_counts_states_from_the_first_predicted_termination(
 
 
 def test_task_planner_defaults_sit_between_the_profile_and_the_overrides():
-    assert make_config("M+B", "quick").planner.horizon == 30  # Maze2d: TASK_PLANNER_DEFAULTS
+    assert make_config("M+B", "quick").planner.horizon == 50  # Maze2d: TASK_PLANNER_DEFAULTS
     assert make_config("M+B", "quick", planner={"horizon": 12}).planner.horizon == 12
     assert make_config("H+B", "quick").planner.horizon == 10  # the profile's own value
     with pytest.raises(ACILError):
