@@ -571,6 +571,27 @@ def render_table(results: Sequence[dict[str, Any]], tasks: Sequence[str] | None 
     return "\n".join(md) + "\n", csv_rows
 
 
+def render_wall_clock(results: Sequence[dict[str, Any]]) -> str:
+    """Markdown: per (task, method, data) the score beside the wall clock of its runs (mean
+    over seeds, minutes) and where the best checkpoint was, so each learner's cost per 50K
+    steps sits next to what it bought."""
+    cells: dict[tuple[str, str, str], list[dict]] = {}
+    for r in results:
+        s = r["spec"]
+        cells.setdefault((s["task"], s["method"], s["data"]), []).append(r)
+    md = ["| task | method | data | score | wall clock (min) | env steps | best checkpoint at "
+          "(steps; BC: epoch) | seeds |", "|---|---|---|---|---|---|---|---|"]
+    for (task, method, data), runs in sorted(cells.items()):
+        scores = [float(r["final"]["score"]) for r in runs]
+        metric = "success" if task.startswith("M+") else "return"
+        md.append(f"| {task} | {method} | {data} | "
+                  f"{_fmt(float(np.mean(scores)), float(np.std(scores)), metric)} | "
+                  f"{np.mean([r['wall_time_s'] for r in runs]) / 60:.1f} | "
+                  f"{int(np.mean([r['env_steps'] for r in runs]))} | "
+                  f"{'/'.join(str(r['best_step']) for r in runs)} | {len(runs)} |")
+    return "\n".join(md) + "\n"
+
+
 def plot_learning_curves(out: str | os.PathLike, results: Sequence[dict[str, Any]]) -> list[str]:
     """One PNG per task under ``out/plots/``: periodic-evaluation score against env steps
     (mean ± std over seeds) for the online learners; BC rows as horizontal lines at their
@@ -626,8 +647,9 @@ def plot_learning_curves(out: str | os.PathLike, results: Sequence[dict[str, Any
 
 def write_report(out: str | os.PathLike, tasks: Sequence[str] | None = None,
                  plots: bool = True) -> dict[str, Any]:
-    """Render ``table.md``, ``table.csv``, ``results.csv`` (one row per run) and the plots
-    from the stored ``result.json`` files.
+    """Render ``table.md``, ``table.csv``, ``results.csv`` (one row per run),
+    ``wall_clock.md`` (score and cost per cell) and the plots from the stored ``result.json``
+    files.
 
     Raises:
         ACILError: no stored results under ``out``.
@@ -639,6 +661,7 @@ def write_report(out: str | os.PathLike, tasks: Sequence[str] | None = None,
     md, rows = render_table(results, tasks)
     out = Path(out)
     (out / "table.md").write_text(md)
+    (out / "wall_clock.md").write_text(render_wall_clock(results))
     with open(out / "table.csv", "w", newline="") as f:
         csv.writer(f).writerows(rows)
     with open(out / "results.csv", "w", newline="") as f:

@@ -117,6 +117,10 @@ def test_table_renders_from_stored_results(tmp_path):
     assert len((tmp_path / "results.csv").read_text().splitlines()) == 1 + 8
     assert [p.split("/")[-1] for p in report["plots"]] == ["H-B.png", "M-B.png"]
     assert (tmp_path / "plots" / "M-B.png").stat().st_size > 1000
+    wall = (tmp_path / "wall_clock.md").read_text().splitlines()
+    assert wall[0].startswith("| task | method | data | score | wall clock (min)")
+    assert len(wall) == 2 + 4  # one row per (task, method, data) cell
+    assert wall[2].startswith("| H+B | bc | original | 1100 ± 100 |")
     md2, rows = render_table(runner.load_results(tmp_path), tasks=["M+B"])
     assert rows[0] == ["method", "M+B success", "M+B d_DTW", "seeds"]
 
