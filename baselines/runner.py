@@ -575,6 +575,7 @@ def render_wall_clock(results: Sequence[dict[str, Any]]) -> str:
     """Markdown: per (task, method, data) the score beside the wall clock of its runs (mean
     over seeds, minutes) and where the best checkpoint was, so each learner's cost per 50K
     steps sits next to what it bought."""
+    agg = aggregate(results)
     cells: dict[tuple[str, str, str], list[dict]] = {}
     for r in results:
         s = r["spec"]
@@ -582,10 +583,9 @@ def render_wall_clock(results: Sequence[dict[str, Any]]) -> str:
     md = ["| task | method | data | score | wall clock (min) | env steps | best checkpoint at "
           "(steps; BC: epoch) | seeds |", "|---|---|---|---|---|---|---|---|"]
     for (task, method, data), runs in sorted(cells.items()):
-        scores = [float(r["final"]["score"]) for r in runs]
-        metric = "success" if task.startswith("M+") else "return"
+        v = agg[(_row_key(method, data), task)]
         md.append(f"| {task} | {method} | {data} | "
-                  f"{_fmt(float(np.mean(scores)), float(np.std(scores)), metric)} | "
+                  f"{_fmt(v['score_mean'], v['score_std'], v['metric'])} | "
                   f"{np.mean([r['wall_time_s'] for r in runs]) / 60:.1f} | "
                   f"{int(np.mean([r['env_steps'] for r in runs]))} | "
                   f"{'/'.join(str(r['best_step']) for r in runs)} | {len(runs)} |")

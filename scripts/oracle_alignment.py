@@ -37,67 +37,77 @@ from surrogate.planning.termination import termination_fn
 EXPERT_POLICIES = {"ACIL/Hopper-v0": "hopper", "ACIL/HalfCheetah-v0": "halfcheetah"}
 
 
-class SimulatorModel:
-    """The MuJoCo simulator of Hopper / HalfCheetah in the dynamics ensemble's interface (one
-    "member")."""
+class _MujocoStepModel:
+    """A MuJoCo model in the dynamics ensemble's interface (one "member"): each row's state is
+    written into ``MjData``, stepped ``frame_skip`` times and read back. Subclasses map
+    observations to and from the simulator state."""
 
     ensemble_size = 1
     device = torch.device("cpu")
 
-    def __init__(self, base_env, velocity_clip: float | None):
-        self.model, self.data = base_env.model, mujoco.MjData(base_env.model)
-        self.frame_skip = base_env.frame_skip
-        self.obs_dim = base_env.observation_space.shape[0]
-        self.velocity_clip = velocity_clip
+    def __init__(self, model, frame_skip: int):
+        self.model, self.data, self.frame_skip = model, mujoco.MjData(model), frame_skip
+
+    def _write(self, state: np.ndarray, action: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _read(self, out: np.ndarray) -> None:
+        raise NotImplementedError
 
     def step(self, obs: torch.Tensor, act: torch.Tensor, generator=None) -> torch.Tensor:
         """``(..., obs_dim), (..., A)`` -> next observations ``(..., obs_dim)``."""
         states = obs.reshape(-1, obs.shape[-1]).double().numpy()
         actions = act.reshape(-1, act.shape[-1]).double().numpy()
-        out = np.empty_like(states)
-        k = self.model.nq - 1  # x position is not observed
-        d = self.data
+        out = states.copy()
         for i in range(len(states)):
-            d.qpos[0], d.qpos[1:], d.qvel[:] = 0.0, states[i, :k], states[i, k:]
-            d.ctrl[:] = actions[i]
-            mujoco.mj_forward(self.model, d)
+            self._write(states[i], actions[i])
+            mujoco.mj_forward(self.model, self.data)
             for _ in range(self.frame_skip):
-                mujoco.mj_step(self.model, d)
-            qvel = d.qvel if self.velocity_clip is None else np.clip(d.qvel, -self.velocity_clip,
-                                                                     self.velocity_clip)
-            out[i, :k], out[i, k:] = d.qpos[1:], qvel
+                mujoco.mj_step(self.model, self.data)
+            self._read(out[i])
         return torch.as_tensor(out, dtype=torch.float32).reshape(obs.shape)
 
 
-class MazeSimulatorModel:
-    """PointMaze's MuJoCo model in the ensemble's interface: observation ``[x, y, vx, vy, gx, gy]``
-    is ``qpos``, ``qvel`` and the fixed goal; velocities are clipped to +-5 before each step as
-    PointMaze does, and the ball collides with the walls."""
+class SimulatorModel(_MujocoStepModel):
+    """Hopper / HalfCheetah: observation ``qpos[1:]`` then ``qvel`` (clipped to
+    ``velocity_clip`` where the env clips it); the unobserved x position is set to 0."""
 
-    ensemble_size = 1
-    device = torch.device("cpu")
+    def __init__(self, base_env, velocity_clip: float | None):
+        super().__init__(base_env.model, base_env.frame_skip)
+        self.obs_dim = base_env.observation_space.shape[0]
+        self.velocity_clip = velocity_clip
+        self._k = self.model.nq - 1  # x position is not observed
+
+    def _write(self, state: np.ndarray, action: np.ndarray) -> None:
+        d, k = self.data, self._k
+        d.qpos[0], d.qpos[1:], d.qvel[:] = 0.0, state[:k], state[k:]
+        d.ctrl[:] = action
+
+    def _read(self, out: np.ndarray) -> None:
+        d, k = self.data, self._k
+        qvel = d.qvel if self.velocity_clip is None else np.clip(d.qvel, -self.velocity_clip,
+                                                                 self.velocity_clip)
+        out[:k], out[k:] = d.qpos[1:], qvel
+
+
+class MazeSimulatorModel(_MujocoStepModel):
+    """PointMaze: observation ``[x, y, vx, vy, gx, gy]`` is ``qpos``, ``qvel`` and the fixed
+    goal; velocities are clipped to +-5 before each step as PointMaze does, and the ball
+    collides with the walls."""
 
     def __init__(self, maze_env):
         point_env = maze_env._maze_env.point_env
-        self.model, self.data = point_env.model, mujoco.MjData(point_env.model)
-        self.frame_skip = point_env.frame_skip
+        super().__init__(point_env.model, point_env.frame_skip)
         self.obs_dim = 6
 
-    def step(self, obs: torch.Tensor, act: torch.Tensor, generator=None) -> torch.Tensor:
-        """``(..., 6), (..., 2)`` -> next observations ``(..., 6)``."""
-        states = obs.reshape(-1, obs.shape[-1]).double().numpy()
-        actions = act.reshape(-1, act.shape[-1]).double().numpy()
-        out = states.copy()
+    def _write(self, state: np.ndarray, action: np.ndarray) -> None:
         d = self.data
-        for i in range(len(states)):
-            d.qpos[:2] = states[i, :2]
-            d.qvel[:2] = np.clip(states[i, 2:4], -VELOCITY_CLIP, VELOCITY_CLIP)
-            d.ctrl[:] = np.clip(actions[i], -1.0, 1.0)
-            mujoco.mj_forward(self.model, d)
-            for _ in range(self.frame_skip):
-                mujoco.mj_step(self.model, d)
-            out[i, :2], out[i, 2:4] = d.qpos[:2], d.qvel[:2]
-        return torch.as_tensor(out, dtype=torch.float32).reshape(obs.shape)
+        d.qpos[:2] = state[:2]
+        d.qvel[:2] = np.clip(state[2:4], -VELOCITY_CLIP, VELOCITY_CLIP)
+        d.ctrl[:] = np.clip(action, -1.0, 1.0)
+
+    def _read(self, out: np.ndarray) -> None:
+        out[:2], out[2:4] = self.data.qpos[:2], self.data.qvel[:2]
 
 
 def main() -> None:
