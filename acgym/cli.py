@@ -34,8 +34,13 @@ def _cmd_tasks(args) -> int:
 def _cmd_experts_train(args) -> int:
     from acgym.experts.sb3_training import TrainConfig, train_expert
 
-    config = TrainConfig(env=args.env, total_steps=args.steps, seed=args.seed,
-                         threads=args.threads)
+    config = TrainConfig(
+        env=args.env, total_steps=args.steps, seed=args.seed, threads=args.threads,
+        init_from=args.init_from,
+        strength_range=tuple(args.strength_range) if args.strength_range else None,
+        learning_starts=args.learning_starts, eval_every=args.eval_every,
+        checkpoint_every=min(10_000, args.eval_every), keep_snapshots=args.snapshots,
+    )
     train_expert(config, args.out or f"checkpoints/{args.env}")
     return 0
 
@@ -44,7 +49,7 @@ def _cmd_experts_collect(args) -> int:
     from acgym.experts.collect import collect_expert_demos
 
     path = collect_expert_demos(args.env, args.n, args.seed, args.root, args.overwrite,
-                                args.policy)
+                                args.policy, args.dataset_id)
     print(f"wrote {path}")
     return 0
 
@@ -159,6 +164,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--out", default=None, help="checkpoint dir (default checkpoints/ENV); "
                    "an existing checkpoint there is resumed")
+    p.add_argument("--init-from", default=None, help="fine-tune this SB3 model zip instead of "
+                   "starting from scratch, e.g. acgym/data/experts/hopper.zip")
+    p.add_argument("--strength-range", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                   default=None, help="randomise the actuator strength per episode in "
+                   "[LOW, HIGH] (e.g. 0.75 1.0) for a gait that survives weaker motors")
+    p.add_argument("--learning-starts", type=int, default=100,
+                   help="random steps before the first update")
+    p.add_argument("--eval-every", type=int, default=20_000, help="steps between evaluations")
+    p.add_argument("--snapshots", action="store_true",
+                   help="keep the model of every evaluation under snapshots/")
     p.set_defaults(func=_cmd_experts_train)
     p = esub.add_parser("collect", help="roll out an expert and write its demos as a dataset")
     p.add_argument("env", choices=["maze2d", "hopper", "halfcheetah", "wipe"])
@@ -169,6 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--policy", default=None, help="SB3 expert zip (hopper/halfcheetah; "
                    "default acgym/data/experts/ENV.zip)")
+    p.add_argument("--dataset-id", default=None, help="dataset id to write (default "
+                   "acil/ENV-expert-v0), e.g. acil/hopper-robust-expert-v0 with --policy")
     p.set_defaults(func=_cmd_experts_collect)
 
     p = sub.add_parser("surrogate", help="DTWIL: generate feasible surrogate demonstrations")

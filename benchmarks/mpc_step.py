@@ -12,7 +12,8 @@ of ``nn.Linear`` applied to its share of the particles in a Python loop over mem
 diagonals of torch ops. Ours: :class:`surrogate.planning.alignment.AlignmentController`
 (all members in one ``baddbmm`` per layer under ``inference_mode``; numba DTW with progression).
 
-Prints the median time of each, the ratio, the model's FLOP count and the floor it implies at a
+Prints the median time of each over interleaved rounds (a change of load hits all alike),
+the median per-round ratio, the model's FLOP count and the floor it implies at a
 given matmul throughput (``--gflops``; about 200 GFLOP/s on this 2-core CPU with 2 threads,
 about 110 on 1).
 """
@@ -111,14 +112,18 @@ def plain_mpc_step(model: PlainEnsemble, state, segment, low, scale, cfg, bound)
     return best[0]
 
 
-def median_time(fn, repeats: int) -> float:
-    fn()  # warm-up (numba compilation, allocator)
-    times = []
+def interleaved_times(fns: dict, repeats: int) -> dict[str, np.ndarray]:
+    """Time each function ``repeats`` times, round robin, so that a change in the machine's
+    load hits every method alike; returns the per-round times (seconds) of each."""
+    for fn in fns.values():
+        fn()  # warm-up (numba compilation, allocator)
+    times = {name: [] for name in fns}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: np.asarray(t) for name, t in times.items()}
 
 
 def main() -> None:
@@ -151,21 +156,26 @@ def main() -> None:
     segment = (torch.as_tensor(expert_obs[:30], dtype=torch.float32) - low) * scale
     s0 = torch.as_tensor(state, dtype=torch.float32)
 
-    t_ours = median_time(ours, args.repeats)
-    t_bf16 = median_time(lambda: ours(ctl16), args.repeats)
-    t_plain = median_time(lambda: plain_mpc_step(plain, s0, segment, low, scale, cfg, bound),
-                          args.repeats)
+    times = interleaved_times({
+        "ours": ours, "bf16": lambda: ours(ctl16),
+        "plain": lambda: plain_mpc_step(plain, s0, segment, low, scale, cfg, bound),
+    }, args.repeats)
+    t_ours, t_bf16, t_plain = (float(np.median(times[k])) for k in ("ours", "bf16", "plain"))
     flops = model_flops(cfg.population, cfg.horizon, cfg.cem_iterations)
     floor = flops / (args.gflops * 1e9)
     print(f"config: population {cfg.population}, horizon {cfg.horizon}, "
           f"{cfg.cem_iterations} CEM iterations, {E} members of {LAYERS} x {HIDDEN}, "
           f"torch threads {args.threads}")
+    ratio = float(np.median(times["plain"] / times["ours"]))
+    ratio16 = float(np.median(times["plain"] / times["bf16"]))
+    print(f"medians of {args.repeats} interleaved rounds")
     print(f"plain PyTorch step   {t_plain * 1e3:8.1f} ms")
-    print(f"ACIL step            {t_ours * 1e3:8.1f} ms   speed-up x{t_plain / t_ours:.2f}")
-    print(f"ACIL step, bfloat16  {t_bf16 * 1e3:8.1f} ms   speed-up x{t_plain / t_bf16:.2f} "
+    print(f"ACIL step            {t_ours * 1e3:8.1f} ms   speed-up x{ratio:.2f}")
+    print(f"ACIL step, bfloat16  {t_bf16 * 1e3:8.1f} ms   speed-up x{ratio16:.2f} "
           "(model_dtype='bfloat16')")
     print(f"model FLOPs {flops / 1e9:.1f} GFLOP -> floor {floor * 1e3:.0f} ms at "
-          f"{args.gflops:.0f} GFLOP/s; ACIL is x{t_ours / floor:.2f} the floor")
+          f"{args.gflops:.0f} GFLOP/s; ACIL is x{t_ours / floor:.2f} the floor "
+          f"(bfloat16 x{t_bf16 / floor:.2f})")
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ Each demo records its reset seed, so ``env.reset(seed=traj.seed)`` reproduces it
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -86,10 +87,19 @@ def _collect_wipe(n: int, seed: int) -> tuple[list, dict]:
 
 def collect_expert_demos(env_name: str, n: int | None = None, seed: int = 0,
                          root: str | Path | None = None, overwrite: bool = False,
-                         policy_path: str | Path | None = None) -> Path:
-    """Collect and write ``acil/<env_name>-expert-v0`` under ``root`` (default: shipped)."""
+                         policy_path: str | Path | None = None,
+                         dataset_id: str | None = None) -> Path:
+    """Collect and write ``acil/<env_name>-expert-v0`` under ``root`` (default: shipped).
+
+    ``dataset_id`` names the dataset otherwise (e.g. ``acil/hopper-robust-expert-v0`` for the
+    demos of another policy); it must be ``namespace/name-vN``.
+    """
     if env_name not in _ENV_IDS:
         raise ExpertError(f"unknown expert {env_name!r}; choose one of {sorted(_ENV_IDS)}")
+    if dataset_id is not None and (env_name in ("maze2d", "wipe")
+                                   or not re.fullmatch(r"[\w-]+/[\w-]+-v\d+", dataset_id)):
+        raise ExpertError(f"dataset_id {dataset_id!r}: give 'namespace/name-vN' (only for "
+                          "hopper and halfcheetah, whose policy can be swapped)")
     n = n or DEFAULT_DEMOS[env_name]
     command = "acil experts collect " + " ".join(sys.argv[3:]) if sys.argv[1:3] == [
         "experts", "collect"] else f"collect_expert_demos({env_name!r}, n={n}, seed={seed})"
@@ -103,8 +113,10 @@ def collect_expert_demos(env_name: str, n: int | None = None, seed: int = 0,
         trajs, extra = _collect_wipe(n, seed)
     else:
         trajs, extra = _collect_sb3(env_name, n, seed, policy_path)
+    policy = f" ({Path(policy_path).name})" if policy_path else ""
     meta = DatasetMetadata(env_id=_ENV_IDS[env_name], kind="expert",
                            expert_return=float(np.mean(extra["returns"])), command=command,
-                           description=f"{n} demonstrations of the {env_name} expert",
+                           description=f"{n} demonstrations of the {env_name} expert{policy}",
                            extra={k: v for k, v in extra.items()})
-    return save_minari(trajs, f"acil/{env_name}-expert-v0", meta, root, overwrite=overwrite)
+    return save_minari(trajs, dataset_id or f"acil/{env_name}-expert-v0", meta, root,
+                       overwrite=overwrite)

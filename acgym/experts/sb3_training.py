@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 from acgym.errors import ExpertError
+from acgym.experts.strength_randomization import ActuatorStrengthRandomization
 from acgym.io_utils import atomic_path
 
 #: Unconstrained base env (gymnasium id) and SB3 algorithm for each MuJoCo expert.
@@ -50,17 +51,37 @@ class TrainConfig:
     """Newest transitions stored in the checkpoint so that a resume keeps its replay data."""
     threads: int = 1
     """Torch CPU threads; 1 is fastest for these small networks on this machine."""
+    init_from: str | None = None
+    """An SB3 model zip to fine-tune instead of starting from scratch (its replay buffer is not
+    in the zip, so fine-tuning starts with an empty one). Steps count from 0 either way."""
+    strength_range: tuple[float, float] | None = None
+    """Train with :class:`ActuatorStrengthRandomization` over this range (e.g. ``(0.75, 1.0)``).
+    Evaluations then also run at the lowest strength, and the best model is the one with the
+    highest mean of the full-strength and the lowest-strength returns."""
+    learning_starts: int = 100
+    """Uniformly random steps before the first update (SB3's ``learning_starts``)."""
+    keep_snapshots: bool = False
+    """Also keep the model of every evaluation as ``snapshots/step_<N>.zip``."""
 
 
-def _make_env(env_id: str, seed: int) -> gym.Env:
-    env = gym.wrappers.RecordEpisodeStatistics(gym.make(env_id))
+def _make_env(env_id: str, seed: int, strength_range=None) -> gym.Env:
+    env = gym.make(env_id)
+    if strength_range is not None:
+        env = ActuatorStrengthRandomization(env, *strength_range, seed=seed)
+    env = gym.wrappers.RecordEpisodeStatistics(env)
     env.reset(seed=seed)
     return env
 
 
-def evaluate_policy_returns(model, env_id: str, n_episodes: int, seed: int) -> np.ndarray:
-    """Deterministic returns of ``model`` over ``n_episodes`` fresh episodes. Shape ``(n,)``."""
+def evaluate_policy_returns(model, env_id: str, n_episodes: int, seed: int,
+                            strength: float = 1.0) -> np.ndarray:
+    """Deterministic returns of ``model`` over ``n_episodes`` fresh episodes. Shape ``(n,)``.
+
+    ``strength < 1`` runs the episodes with every action scaled by it (a weaker actuator).
+    """
     env = gym.make(env_id)
+    if strength != 1.0:
+        env = ActuatorStrengthRandomization(env, strength, strength)
     returns = []
     for episode in range(n_episodes):
         obs, _ = env.reset(seed=seed + episode)
@@ -125,7 +146,7 @@ def train_expert(config: TrainConfig, out_dir: str | os.PathLike, progress: bool
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     model_path, replay_path, state_path = out / "model.zip", out / "replay.npz", out / "state.json"
-    env = _make_env(spec["env_id"], config.seed)
+    env = _make_env(spec["env_id"], config.seed, config.strength_range)
 
     state = {"best_mean_return": -np.inf, "wall_seconds": 0.0}
     if model_path.exists():
@@ -135,8 +156,18 @@ def train_expert(config: TrainConfig, out_dir: str | os.PathLike, progress: bool
             print(f"resumed at step {model.num_timesteps} with {n} replay transitions")
         if state_path.exists():
             state.update(json.loads(state_path.read_text())["state"])
+    elif config.init_from is not None:
+        if not Path(config.init_from).exists():
+            raise ExpertError(f"init_from={config.init_from!r} does not exist; pass an SB3 "
+                              "model zip such as acgym/data/experts/hopper.zip")
+        model = algo_cls.load(config.init_from, env=env, device="cpu")
+        model.set_random_seed(config.seed)
+        model.num_timesteps = 0
+        model.learning_starts = config.learning_starts
+        print(f"fine-tuning {config.init_from} (empty replay buffer)")
     else:
-        model = algo_cls("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0)
+        model = algo_cls("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0,
+                         learning_starts=config.learning_starts)
     model.set_logger(configure(str(out), ["csv", "tensorboard"]))
 
     def write_state():
@@ -157,23 +188,40 @@ def train_expert(config: TrainConfig, out_dir: str | os.PathLike, progress: bool
                 returns = evaluate_policy_returns(
                     self.model, spec["env_id"], config.n_eval_episodes, seed=10_000
                 )
+                header = ["step", "mean_return", "std_return", "wall_seconds"]
+                row = [step, returns.mean(), returns.std(), self._wall()]
+                score = float(returns.mean())
+                if config.strength_range is not None:
+                    weak = evaluate_policy_returns(
+                        self.model, spec["env_id"], config.n_eval_episodes, seed=10_000,
+                        strength=config.strength_range[0],
+                    )
+                    header += ["mean_return_weakest", "std_return_weakest"]
+                    row += [weak.mean(), weak.std()]
+                    score = 0.5 * (score + float(weak.mean()))
+                    self.logger.record("eval/mean_return_weakest", float(weak.mean()))
+                if config.keep_snapshots:
+                    (out / "snapshots").mkdir(exist_ok=True)
+                    with atomic_path(out / "snapshots" / f"step_{step}.zip", suffix=".zip") as tmp:
+                        self.model.save(tmp)
                 new_file = not (out / "evaluations.csv").exists()
                 with open(out / "evaluations.csv", "a", newline="") as f:
                     writer = csv.writer(f)
                     if new_file:
-                        writer.writerow(["step", "mean_return", "std_return", "wall_seconds"])
-                    writer.writerow([step, returns.mean(), returns.std(), self._wall()])
+                        writer.writerow(header)
+                    writer.writerow(row)
                 self.logger.record("eval/mean_return", float(returns.mean()))
-                if returns.mean() > state["best_mean_return"]:
-                    state["best_mean_return"] = float(returns.mean())
+                if score > state["best_mean_return"]:
+                    state["best_mean_return"] = score
                     state["best_step"] = step
                     with atomic_path(out / "best.zip", suffix=".zip") as tmp:
                         self.model.save(tmp)
                 write_state()
                 if progress:
+                    weakest = f", weakest {row[4]:.0f}" if len(row) > 4 else ""
                     print(f"[{config.env}] step {step}: eval {returns.mean():.0f} "
-                          f"+- {returns.std():.0f} (best {state['best_mean_return']:.0f})",
-                          flush=True)
+                          f"+- {returns.std():.0f}{weakest} "
+                          f"(best score {state['best_mean_return']:.0f})", flush=True)
             return True
 
         def _wall(self) -> float:

@@ -122,45 +122,20 @@ class ProbabilisticEnsemble(nn.Module):
     def predictor(self, dtype: torch.dtype = torch.float32):
         """A fast TS-inf step for planning, frozen at the current weights.
 
-        The input normalisation is folded into the first layer, the network runs in ``dtype``
-        (``torch.bfloat16`` uses AMX/AVX-512-BF16 matmul units on recent CPUs and tensor cores
-        on GPUs, about 3x the float32 throughput here, with about 3 significant digits per
-        layer); the log-variance bounds, the sampling and the state update stay in float32.
-        Retrain, then call again: the snapshot does not follow later weight updates.
+        Biases and both normalisations are folded into the weights and the sampling tail is
+        one fused pass (see :mod:`surrogate.models.fast_predictor`); the network runs in
+        ``dtype`` (``torch.bfloat16`` uses AMX/AVX-512-BF16 matmul units on recent CPUs and
+        tensor cores on GPUs, with about 3 significant digits per layer); the log-variance
+        bounds, the sampling and the state update stay in float32. Retrain, then call again:
+        the snapshot does not follow later weight updates.
 
         Returns:
             ``step(obs (E, B, obs_dim), act (E, B, act_dim), generator=None,
             deterministic=False) -> (E, B, obs_dim)``.
         """
-        with torch.no_grad():
-            first = self.hidden_layers[0]
-            w1 = first.weight / self.in_std[None, :, None]
-            b1 = first.bias - ((self.in_mean / self.in_std) @ first.weight)[:, None, :]
-            weights = [(w1.to(dtype), b1.to(dtype))]
-            weights += [(layer.weight.detach().to(dtype), layer.bias.detach().to(dtype))
-                        for layer in self.hidden_layers[1:]]
-            w_out = self.output_layer.weight.detach().to(dtype)
-            b_out = self.output_layer.bias.detach().to(dtype)
-            max_lv, min_lv = self.max_logvar.detach(), self.min_logvar.detach()
-            out_std, out_mean = self.out_std.clone(), self.out_mean.clone()
-        d = self.obs_dim
-        softplus, silu = nn.functional.softplus, nn.functional.silu
+        from surrogate.models.fast_predictor import build_predictor
 
-        @torch.inference_mode()
-        def step(obs, act, generator=None, deterministic=False):
-            x = torch.cat([obs, act], dim=-1).to(dtype)
-            for w, b in weights:
-                x = silu(torch.baddbmm(b, x, w))
-            out = torch.baddbmm(b_out, x, w_out).float()
-            mean = out[..., :d]
-            if not deterministic:
-                logvar = max_lv - softplus(max_lv - out[..., d:])
-                logvar = min_lv + softplus(logvar - min_lv)
-                noise = torch.randn(mean.shape, generator=generator, device=mean.device)
-                mean = mean + noise * torch.exp(0.5 * logvar)
-            return obs + mean * out_std + out_mean
-
-        return step
+        return build_predictor(self, dtype)
 
     # ------------------------------------------------------------------ training
     def fit(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, epochs: int = 50,
