@@ -11,6 +11,7 @@ loop over candidates): about 1 s per real step for horizon 15 and population 100
     python scripts/oracle_alignment.py --task H+B --state-indices 0,1,2,3,4,5,6,7
     python scripts/oracle_alignment.py --task H+B --expert-policy   # projected SAC expert
     python scripts/oracle_alignment.py --task M+B --horizon 30 --max-steps 600
+    python scripts/oracle_alignment.py --task H+B --experts acil/hopper-robust-expert-v0
 """
 
 from __future__ import annotations
@@ -125,6 +126,10 @@ def main() -> None:
     parser.add_argument("--expert-policy", action="store_true",
                         help="instead of planning, run the shipped SAC expert behind the "
                         "projection (needs the expert zip)")
+    parser.add_argument("--experts", default=None,
+                        help="expert dataset id or file (default: the task's shipped demos)")
+    parser.add_argument("--policy", default=None,
+                        help="with --expert-policy: this SB3 zip instead of the shipped one")
     args = parser.parse_args()
     torch.set_num_threads(1)
     spec = get_task(args.task)
@@ -134,13 +139,15 @@ def main() -> None:
     if args.expert_policy and is_maze:
         raise SystemExit("--expert-policy: Maze2d has no shipped policy (its demos come from "
                          "the D4RL waypoint controller)")
-    expert = list(datasets.load(EXPERT_DATASETS[spec.base_id]).trajectories)[args.demo]
+    source = args.experts or EXPERT_DATASETS[spec.base_id]
+    expert = list(datasets.load(source).trajectories)[args.demo]
     env = gym.make(spec.id)
     obs = reset_to_expert_start(env, expert, seed=0)
     if args.expert_policy:
         from stable_baselines3 import SAC
 
-        policy = SAC.load(f"acgym/data/experts/{EXPERT_POLICIES[spec.base_id]}.zip",
+        policy = SAC.load(args.policy or
+                          f"acgym/data/experts/{EXPERT_POLICIES[spec.base_id]}.zip",
                           device="cpu")
         act = lambda o: policy.predict(o, deterministic=True)[0]  # noqa: E731
         controller = None

@@ -11,7 +11,7 @@ import acgym.datasets as datasets
 from acgym.experts.collect import expert_policy_path, load_sb3_expert
 
 EXPECTED = {"acil/maze2d-expert-v0": 100, "acil/wipe-expert-v0": 10, "acil/hopper-expert-v0": 5,
-            "acil/halfcheetah-expert-v0": 5}
+            "acil/hopper-robust-expert-v0": 5, "acil/halfcheetah-expert-v0": 5}
 
 
 @pytest.mark.parametrize("dataset_id", sorted(EXPECTED))
@@ -26,13 +26,19 @@ def test_shipped_dataset_loads_and_validates(dataset_id):
         assert t.seed is not None
 
 
-def test_halfcheetah_expert_replays_its_demo():
+@pytest.mark.parametrize("env_name, policy, dataset_id, env_id", [
+    ("halfcheetah", "halfcheetah.zip", "acil/halfcheetah-expert-v0", "ACIL/HalfCheetah-v0"),
+    ("hopper", "hopper.zip", "acil/hopper-expert-v0", "ACIL/Hopper-v0"),
+    ("hopper", "hopper_robust.zip", "acil/hopper-robust-expert-v0", "ACIL/Hopper-v0"),
+])
+def test_shipped_expert_replays_its_demo(env_name, policy, dataset_id, env_id):
     """The shipped policy and demos belong together: same seed, same first actions."""
-    if not expert_policy_path("halfcheetah").exists():
-        pytest.skip("no shipped HalfCheetah expert")
-    model = load_sb3_expert("halfcheetah")
-    demo = datasets.load("acil/halfcheetah-expert-v0").trajectories[0]
-    env = gym.make("ACIL/HalfCheetah-v0")
+    path = expert_policy_path(env_name).parent / policy
+    if not path.exists():
+        pytest.skip(f"no shipped expert {policy}")
+    model = load_sb3_expert(env_name, path)
+    demo = datasets.load(dataset_id).trajectories[0]
+    env = gym.make(env_id)
     obs, _ = env.reset(seed=demo.seed)
     np.testing.assert_allclose(obs, demo.obs[0])
     for t in range(20):

@@ -22,6 +22,12 @@ KNOWN_DATASETS: dict[str, str] = {
     "acil/hopper-expert-v0": (
         "Hopper-v5: demos of the SAC expert; made by `acil experts collect hopper`"
     ),
+    "acil/hopper-robust-expert-v0": (
+        "Hopper-v5: demos of the SAC expert fine-tuned with actuator-strength randomisation, "
+        "whose gait survives the H+B/H+M projection (docs/experts.md); made by `acil experts "
+        "collect hopper --policy acgym/data/experts/hopper_robust.zip --dataset-id "
+        "acil/hopper-robust-expert-v0`"
+    ),
     "acil/halfcheetah-expert-v0": (
         "HalfCheetah-v5: demos of the SAC expert; made by `acil experts collect halfcheetah`"
     ),
