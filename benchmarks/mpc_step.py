@@ -13,9 +13,9 @@ diagonals of torch ops. Ours: :class:`surrogate.planning.alignment.AlignmentCont
 (all members in one ``baddbmm`` per layer under ``inference_mode``; numba DTW with progression).
 
 Prints the median time of each over interleaved rounds (a change of load hits all alike),
-the median per-round ratio, the model's FLOP count and the floor it implies at a
-given matmul throughput (``--gflops``; about 200 GFLOP/s on this 2-core CPU with 2 threads,
-about 110 on 1).
+the median per-round ratio, the model's FLOP count and the floor it implies at the
+throughput of a large float32 matmul timed in the same rounds (or ``--gflops``; about 200
+GFLOP/s on this 2-core CPU with 2 threads and about 110 on 1 when the host is quiet).
 """
 
 from __future__ import annotations
@@ -130,8 +130,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--gflops", type=float, default=200.0,
-                        help="matmul throughput assumed for the floor (GFLOP/s)")
+    parser.add_argument("--gflops", type=float, default=None,
+                        help="matmul throughput for the floor (GFLOP/s); default: measured in "
+                        "this process on a 2048 x 2048 float32 matmul, interleaved with the "
+                        "steps, so that the floor moves with the machine's load")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -156,13 +158,17 @@ def main() -> None:
     segment = (torch.as_tensor(expert_obs[:30], dtype=torch.float32) - low) * scale
     s0 = torch.as_tensor(state, dtype=torch.float32)
 
+    big = torch.randn(2048, 2048)
     times = interleaved_times({
         "ours": ours, "bf16": lambda: ours(ctl16),
         "plain": lambda: plain_mpc_step(plain, s0, segment, low, scale, cfg, bound),
+        "matmul": lambda: torch.mm(big, big),
     }, args.repeats)
     t_ours, t_bf16, t_plain = (float(np.median(times[k])) for k in ("ours", "bf16", "plain"))
     flops = model_flops(cfg.population, cfg.horizon, cfg.cem_iterations)
-    floor = flops / (args.gflops * 1e9)
+    measured_gflops = 2 * 2048**3 / float(np.median(times["matmul"])) / 1e9
+    gflops = args.gflops or measured_gflops
+    floor = flops / (gflops * 1e9)
     print(f"config: population {cfg.population}, horizon {cfg.horizon}, "
           f"{cfg.cem_iterations} CEM iterations, {E} members of {LAYERS} x {HIDDEN}, "
           f"torch threads {args.threads}")
@@ -173,8 +179,9 @@ def main() -> None:
     print(f"ACIL step            {t_ours * 1e3:8.1f} ms   speed-up x{ratio:.2f}")
     print(f"ACIL step, bfloat16  {t_bf16 * 1e3:8.1f} ms   speed-up x{ratio16:.2f} "
           "(model_dtype='bfloat16')")
+    print(f"large float32 matmul in this process: {measured_gflops:.0f} GFLOP/s")
     print(f"model FLOPs {flops / 1e9:.1f} GFLOP -> floor {floor * 1e3:.0f} ms at "
-          f"{args.gflops:.0f} GFLOP/s; ACIL is x{t_ours / floor:.2f} the floor "
+          f"{gflops:.0f} GFLOP/s; ACIL is x{t_ours / floor:.2f} the floor "
           f"(bfloat16 x{t_bf16 / floor:.2f})")
 
 
