@@ -61,7 +61,10 @@ def build_predictor(model, dtype: torch.dtype = torch.float32):
         out_aug = out_aug.to(dtype)
         max_lv = model.max_logvar.detach().reshape(d).clone()
         min_lv = model.min_logvar.detach().reshape(d).clone()
-        out_std = model.out_std.detach().clone()
+        # logvar = min + softplus(max - min - softplus(max - raw)), and
+        # sigma * out_std = exp(0.5 * softplus(...) + (0.5 * min + log(out_std)))
+        span = max_lv - min_lv
+        log_scale = 0.5 * min_lv + torch.log(model.out_std.detach())
     silu, softplus = nn.functional.silu, nn.functional.softplus
 
     @torch.inference_mode()
@@ -75,9 +78,9 @@ def build_predictor(model, dtype: torch.dtype = torch.float32):
         if deterministic:
             return obs + out[..., :d]
         noise = torch.randn((E, B, d), generator=generator, device=obs.device)
-        logvar = max_lv - softplus(max_lv - out[..., d:])
-        logvar = min_lv + softplus(logvar - min_lv)
-        return obs + out[..., :d] + noise * torch.exp(0.5 * logvar) * out_std
+        above_min = softplus(span - softplus(max_lv - out[..., d:]))
+        sigma = torch.exp(torch.add(log_scale, above_min, alpha=0.5))
+        return torch.addcmul(obs + out[..., :d], noise, sigma)
 
     return step
 
