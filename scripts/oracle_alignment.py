@@ -124,6 +124,8 @@ def main() -> None:
                         help="comma list of observation entries the DTW compares (default all)")
     parser.add_argument("--action-choice", default="best", choices=["best", "mean"],
                         help="execute the lowest-cost sample (the paper) or the CEM mean")
+    parser.add_argument("--objective", default="dtw", choices=["dtw", "l2"],
+                        help="DTW (the paper) or the L2 ablation (synchronous progression)")
     parser.add_argument("--max-steps", type=int, default=1000)
     parser.add_argument("--expert-policy", action="store_true",
                         help="instead of planning, run the shipped SAC expert behind the "
@@ -158,7 +160,8 @@ def main() -> None:
                             elites=max(1, args.population // 10),
                             cem_iterations=args.iterations, erc_beta=args.erc_beta,
                             termination_penalty=args.termination_penalty,
-                            action_choice=args.action_choice,
+                            action_choice=args.action_choice, objective=args.objective,
+                            progression="async" if args.objective == "dtw" else "sync",
                             state_indices=None if args.state_indices is None else tuple(
                                 int(i) for i in args.state_indices.split(",")))
         clip = 10.0 if spec.base_id == "ACIL/Hopper-v0" else None
