@@ -40,8 +40,12 @@ def main() -> None:
     if cut:  # how far along its expert an episode cut by the env's time limit had come
         summary["truncated_progress_median"] = float(np.median(cut))
     if args.experts is not None:
+        surrogates = datasets.load(run / "surrogate.hdf5")
+        if "Maze2d" not in surrogates.metadata.env_id:
+            raise SystemExit(f"--experts: success by expert length is defined for Maze2d "
+                             f"(reaching the goal); this run is {surrogates.metadata.env_id}")
         experts = list(datasets.load(args.experts).trajectories)
-        kept = list(datasets.load(run / "surrogate.hdf5").trajectories)
+        kept = list(surrogates.trajectories)
         expert_len = np.array([len(experts[int(t.infos["expert_index"][0])].acts) for t in kept])
         success = np.array([t.episode_return > 0 for t in kept])
         edges = [0, *args.length_bins, np.inf]
