@@ -126,6 +126,9 @@ def main() -> None:
                         help="execute the lowest-cost sample (the paper) or the CEM mean")
     parser.add_argument("--objective", default="dtw", choices=["dtw", "l2"],
                         help="DTW (the paper) or the L2 ablation (synchronous progression)")
+    parser.add_argument("--bound", type=float, default=None,
+                        help="the constraint's bound instead of the paper's (e.g. H+B with 1.0: "
+                        "no constraint at all, to separate the planner from the constraint)")
     parser.add_argument("--max-steps", type=int, default=1000)
     parser.add_argument("--expert-policy", action="store_true",
                         help="instead of planning, run the shipped SAC expert behind the "
@@ -145,7 +148,7 @@ def main() -> None:
                          "the D4RL waypoint controller)")
     source = args.experts or EXPERT_DATASETS[spec.base_id]
     expert = list(datasets.load(source).trajectories)[args.demo]
-    env = gym.make(spec.id)
+    env = gym.make(spec.id) if args.bound is None else gym.make(spec.id, bound=args.bound)
     obs = reset_to_expert_start(env, expert, seed=0)
     if args.expert_policy:
         from stable_baselines3 import SAC
