@@ -126,6 +126,8 @@ def main() -> None:
                         help="execute the lowest-cost sample (the paper) or the CEM mean")
     parser.add_argument("--objective", default="dtw", choices=["dtw", "l2"],
                         help="DTW (the paper) or the L2 ablation (synchronous progression)")
+    parser.add_argument("--progression", default=None, choices=["async", "sync"],
+                        help="progression mode (default: async for DTW, sync for L2)")
     parser.add_argument("--bound", type=float, default=None,
                         help="the constraint's bound instead of the paper's (e.g. H+B with 1.0: "
                         "no constraint at all, to separate the planner from the constraint)")
@@ -164,7 +166,8 @@ def main() -> None:
                             cem_iterations=args.iterations, erc_beta=args.erc_beta,
                             termination_penalty=args.termination_penalty,
                             action_choice=args.action_choice, objective=args.objective,
-                            progression="async" if args.objective == "dtw" else "sync",
+                            progression=args.progression or (
+                                "async" if args.objective == "dtw" else "sync"),
                             state_indices=None if args.state_indices is None else tuple(
                                 int(i) for i in args.state_indices.split(",")))
         clip = 10.0 if spec.base_id == "ACIL/Hopper-v0" else None
