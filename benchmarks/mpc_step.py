@@ -10,7 +10,8 @@ Reference ("plain"), in the same process with the same weights: each member an `
 of ``nn.Linear`` applied to its share of the particles in a Python loop over members, under
 ``torch.no_grad``, and DTW as an anti-diagonal wavefront written as a Python loop over
 diagonals of torch ops. Ours: :class:`surrogate.planning.alignment.AlignmentController`
-(all members in one ``baddbmm`` per layer under ``inference_mode``; numba DTW with progression).
+(all members in one ``bmm`` per layer, biases folded in, under ``inference_mode``; numba DTW
+with progression).
 
 Prints the median time of each over interleaved rounds (a change of load hits all alike),
 the median per-round ratio, the model's FLOP count and the floor it implies at the

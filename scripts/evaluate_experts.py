@@ -16,35 +16,21 @@ import argparse
 import json
 from pathlib import Path
 
-import gymnasium as gym
-import numpy as np
 import torch
 
 import acgym  # noqa: F401  (registers the ids)
 from acgym.experts.collect import load_sb3_expert
+from acgym.experts.sb3_training import evaluate_policy
 from acgym.io_utils import atomic_path
-from acgym.tasks import TASKS
+from acgym.tasks import TASKS, get_task
 
 BASE_IDS = {"hopper": "ACIL/Hopper-v0", "halfcheetah": "ACIL/HalfCheetah-v0"}
 
 
 def rollouts(policy, env_id: str, episodes: int, seed: int) -> dict:
-    env = gym.make(env_id)
-    returns, lengths = [], []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        done, total, steps = False, 0.0, 0
-        while not done:
-            action, _ = policy.predict(obs, deterministic=True)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total += float(reward)
-            steps += 1
-            done = terminated or truncated
-        returns.append(total)
-        lengths.append(steps)
-    env.close()
-    return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
-            "length_mean": float(np.mean(lengths)), "returns": [round(r, 1) for r in returns]}
+    returns, lengths = evaluate_policy(policy, env_id, episodes, seed)
+    return {"return_mean": float(returns.mean()), "return_std": float(returns.std()),
+            "length_mean": float(lengths.mean()), "returns": [round(r, 1) for r in returns]}
 
 
 def main() -> None:
@@ -66,7 +52,7 @@ def main() -> None:
         row = {"policy": str(path), "unconstrained": rollouts(policy, base_id, args.episodes,
                                                               args.seed)}
         for label in tasks:
-            row[label] = rollouts(policy, label_to_id(label), args.episodes, args.seed)
+            row[label] = rollouts(policy, get_task(label).id, args.episodes, args.seed)
         results.append(row)
         cells = "  ".join(f"{k} {v['return_mean']:7.0f} ({v['length_mean']:4.0f} steps)"
                           for k, v in row.items() if k != "policy")
@@ -75,12 +61,6 @@ def main() -> None:
         payload = {"command": vars(args), "results": results}
         with atomic_path(args.out) as tmp:
             Path(tmp).write_text(json.dumps(payload, indent=2))
-
-
-def label_to_id(label: str) -> str:
-    from acgym.tasks import get_task
-
-    return get_task(label).id
 
 
 if __name__ == "__main__":

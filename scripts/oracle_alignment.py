@@ -153,11 +153,9 @@ def main() -> None:
     env = gym.make(spec.id) if args.bound is None else gym.make(spec.id, bound=args.bound)
     obs = reset_to_expert_start(env, expert, seed=0)
     if args.expert_policy:
-        from stable_baselines3 import SAC
+        from acgym.experts.collect import load_sb3_expert
 
-        policy = SAC.load(args.policy or
-                          f"acgym/data/experts/{EXPERT_POLICIES[spec.base_id]}.zip",
-                          device="cpu")
+        policy = load_sb3_expert(EXPERT_POLICIES[spec.base_id], args.policy)
         act = lambda o: policy.predict(o, deterministic=True)[0]  # noqa: E731
         controller = None
     else:

@@ -73,27 +73,38 @@ def _make_env(env_id: str, seed: int, strength_range=None) -> gym.Env:
     return env
 
 
-def evaluate_policy_returns(model, env_id: str, n_episodes: int, seed: int,
-                            strength: float = 1.0) -> np.ndarray:
-    """Deterministic returns of ``model`` over ``n_episodes`` fresh episodes. Shape ``(n,)``.
+def evaluate_policy(model, env_id: str, n_episodes: int, seed: int,
+                    strength: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Deterministic returns and episode lengths of ``model`` over ``n_episodes`` fresh
+    episodes (reset seeds ``seed, seed + 1, ...``), each of shape ``(n,)``.
 
-    ``strength < 1`` runs the episodes with every action scaled by it (a weaker actuator).
+    ``env_id`` may be any registered id, a constrained task's included. ``strength < 1`` runs
+    the episodes with every action scaled by it (a weaker actuator).
     """
     env = gym.make(env_id)
     if strength != 1.0:
         env = ActuatorStrengthRandomization(env, strength, strength)
-    returns = []
+    returns, lengths = [], []
     for episode in range(n_episodes):
         obs, _ = env.reset(seed=seed + episode)
-        done, total = False, 0.0
+        done, total, steps = False, 0.0, 0
         while not done:
             action, _ = model.predict(obs, deterministic=True)
             obs, reward, terminated, truncated, _ = env.step(action)
             total += float(reward)
+            steps += 1
             done = terminated or truncated
         returns.append(total)
+        lengths.append(steps)
     env.close()
-    return np.asarray(returns)
+    return np.asarray(returns), np.asarray(lengths)
+
+
+def evaluate_policy_returns(model, env_id: str, n_episodes: int, seed: int,
+                            strength: float = 1.0) -> np.ndarray:
+    """Deterministic returns of ``model`` over ``n_episodes`` fresh episodes. Shape ``(n,)``
+    (see :func:`evaluate_policy`)."""
+    return evaluate_policy(model, env_id, n_episodes, seed, strength)[0]
 
 
 def _save_replay_tail(buffer, path: Path, keep: int) -> None:
@@ -190,7 +201,7 @@ def train_expert(config: TrainConfig, out_dir: str | os.PathLike, progress: bool
                 )
                 header = ["step", "mean_return", "std_return", "wall_seconds"]
                 row = [step, returns.mean(), returns.std(), self._wall()]
-                score = float(returns.mean())
+                score, weakest = float(returns.mean()), ""
                 if config.strength_range is not None:
                     weak = evaluate_policy_returns(
                         self.model, spec["env_id"], config.n_eval_episodes, seed=10_000,
@@ -199,6 +210,7 @@ def train_expert(config: TrainConfig, out_dir: str | os.PathLike, progress: bool
                     header += ["mean_return_weakest", "std_return_weakest"]
                     row += [weak.mean(), weak.std()]
                     score = 0.5 * (score + float(weak.mean()))
+                    weakest = f", weakest {weak.mean():.0f}"
                     self.logger.record("eval/mean_return_weakest", float(weak.mean()))
                 if config.keep_snapshots:
                     (out / "snapshots").mkdir(exist_ok=True)
@@ -218,7 +230,6 @@ def train_expert(config: TrainConfig, out_dir: str | os.PathLike, progress: bool
                         self.model.save(tmp)
                 write_state()
                 if progress:
-                    weakest = f", weakest {row[4]:.0f}" if len(row) > 4 else ""
                     print(f"[{config.env}] step {step}: eval {returns.mean():.0f} "
                           f"+- {returns.std():.0f}{weakest} "
                           f"(best score {state['best_mean_return']:.0f})", flush=True)

@@ -122,8 +122,8 @@ class ProbabilisticEnsemble(nn.Module):
     def predictor(self, dtype: torch.dtype = torch.float32):
         """A fast TS-inf step for planning, frozen at the current weights.
 
-        Biases and both normalisations are folded into the weights and the sampling tail is
-        one fused pass (see :mod:`surrogate.models.fast_predictor`); the network runs in
+        Biases and both normalisations are folded into the weights (see
+        :mod:`surrogate.models.fast_predictor`); the network runs in
         ``dtype`` (``torch.bfloat16`` uses AMX/AVX-512-BF16 matmul units on recent CPUs and
         tensor cores on GPUs, with about 3 significant digits per layer); the log-variance
         bounds, the sampling and the state update stay in float32. Retrain, then call again:

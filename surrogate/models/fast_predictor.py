@@ -38,13 +38,11 @@ def build_predictor(model, dtype: torch.dtype = torch.float32):
     """
     d = model.obs_dim
     with torch.no_grad():
-        layers = []
         first = model.hidden_layers[0]
-        w = first.weight / model.in_std[None, :, None]
-        b = first.bias - ((model.in_mean / model.in_std) @ first.weight)[:, None, :]
-        for i, layer in enumerate(model.hidden_layers):
-            if i > 0:
-                w, b = layer.weight, layer.bias
+        folded_first = (first.weight / model.in_std[None, :, None],
+                        first.bias - ((model.in_mean / model.in_std) @ first.weight)[:, None, :])
+        layers = []
+        for w, b in [folded_first] + [(m.weight, m.bias) for m in model.hidden_layers[1:]]:
             E, n_in, n_out = w.shape
             aug = torch.zeros(E, n_in + 1, n_out + 1, device=w.device)
             aug[:, :n_in, :n_out] = w
@@ -65,13 +63,13 @@ def build_predictor(model, dtype: torch.dtype = torch.float32):
         # sigma * out_std = exp(0.5 * softplus(...) + (0.5 * min + log(out_std)))
         span = max_lv - min_lv
         log_scale = 0.5 * min_lv + torch.log(model.out_std.detach())
+        const = torch.full((1, 1, 1), CONSTANT, device=w_out.device)
     silu, softplus = nn.functional.silu, nn.functional.softplus
 
     @torch.inference_mode()
     def step(obs, act, generator=None, deterministic=False):
         E, B, _ = obs.shape
-        const = torch.full((1, 1, 1), CONSTANT, device=obs.device).expand(E, B, 1)
-        x = torch.cat([obs, act, const], dim=-1).to(dtype)
+        x = torch.cat([obs, act, const.expand(E, B, 1)], dim=-1).to(dtype)
         for w in layers:
             x = silu(torch.bmm(x, w))
         out = torch.bmm(x, out_aug).float()
