@@ -10,6 +10,7 @@ import torch
 
 import acgym.datasets as datasets
 from acgym.constraints import Box
+from acgym.dtw import batched_dtw
 from acgym.errors import ACILError
 from surrogate.dtwil import generate_surrogates, make_config
 from surrogate.export import write_surrogates
@@ -45,6 +46,33 @@ def test_erc_mixes_exactly():
     torch.testing.assert_close(used[:, 0], (0.25 * proj[0] + 0.75 * 0.2).expand(4, 2))
     torch.testing.assert_close(used[:, 1], (0.25 * proj[1] + 0.75 * 0.2).expand(4, 2))
     torch.testing.assert_close(used[:, 2:], samples[:, 2:])  # beyond h_erc: untouched
+
+
+@pytest.mark.parametrize("full_segment", [True, False])
+def test_exact_tracking_is_the_minimiser_only_with_the_full_segment(full_segment):
+    """Candidates hold ``s_0..s_H``; scored against ``H + 1`` expert states, following the
+    expert exactly costs 0 and beats a plan that stops one step short. Against only ``H``
+    states (the old off-by-one) the plan that stops short, i.e. lags the expert, is cheaper."""
+    obs, acts = _line_expert()
+    H = 6
+    cfg = PlannerConfig(horizon=H, population=2, elites=1, erc_beta=0.0,
+                        full_segment=full_segment)
+    ctl = AlignmentController(IntegratorModel(), Box(2, 0.5), obs, acts, cfg, seed=0)
+    segment = ctl.target_segment()
+    assert len(segment) == H + int(full_segment)
+    exact = torch.as_tensor(obs[: H + 1], dtype=torch.float32)
+    stops_short = exact.clone()
+    stops_short[H] = exact[H - 1]  # the last planned step stands still
+    cost = {}
+    for name, states in (("exact", exact), ("stops_short", stops_short)):
+        z = ctl.objective.normalize(states[None])
+        cost[name] = float(batched_dtw(z.numpy(), segment.numpy())[0])
+    if full_segment:
+        assert cost["exact"] == pytest.approx(0.0, abs=1e-6)
+        assert cost["exact"] < cost["stops_short"]
+    else:
+        assert cost["stops_short"] == pytest.approx(0.0, abs=1e-6)
+        assert cost["stops_short"] < cost["exact"]
 
 
 def _follow(bound: float, steps: int = 15) -> int:

@@ -15,7 +15,8 @@ Per real step ``t`` with current state ``s_t`` and progression ``t_pg``:
    (1 - beta) * a_h``; a convex combination of two feasible actions of a convex set is feasible.
 3. The ensemble propagates ``s_0 = s_t`` for ``H`` steps (TS-inf: candidate ``p`` uses member
    ``p mod E``). The candidate sequence ``[s_0, s_1, ..., s_H]`` (``H + 1`` states) is scored by
-   DTW against the expert segment ``s_e[t_pg : t_pg + H]``, both min-max normalised by the
+   DTW against the expert segment ``s_e[t_pg : t_pg + H + 1]`` (also ``H + 1`` states; see
+   ``PlannerConfig.full_segment``), both min-max normalised by the
    expert trajectory's range.
    Optionally (``termination_penalty > 0``, off in the paper's setting) every predicted state
    from the first one at which the env's termination function fires adds the penalty, so
@@ -75,6 +76,14 @@ class PlannerConfig:
     """Cost added per predicted state at or after a predicted termination (the env's own
     termination function, ``surrogate.planning.termination``); 0 (default, the paper's
     objective) disables it. Only envs that terminate (Hopper) are affected."""
+    full_segment: bool = True
+    """Score the ``H + 1`` candidate states ``s_0..s_H`` against the ``H + 1`` expert states
+    ``s_e[t_pg..t_pg+H]`` (inclusive, so a candidate that follows the expert exactly costs 0 and
+    both sequences have equal length before the progression drops the final expert state, as
+    the paper's appendix describes). ``False`` scores them against only ``H`` expert states
+    (the first four sessions' objective): then exact tracking is not the minimiser, the
+    cheapest plans lag the expert and the progression falls behind (see docs/results/dtwil.md,
+    "The off-by-one segment")."""
     model_dtype: str = "float32"
     """Precision of the dynamics network inside the planner: ``"float32"`` or ``"bfloat16"``
     (several times faster on CPUs with AMX/AVX-512-BF16 and on GPUs; see
@@ -258,6 +267,14 @@ class AlignmentController:
         """Whether the expert trajectory is consumed (progression reached its last state)."""
         return self.t_pg >= len(self.expert_obs) - 1
 
+    def target_segment(self) -> torch.Tensor:
+        """The normalised expert states the next plan is scored against, ``(m, d)``:
+        ``s_e[t_pg : t_pg + H + 1]`` (``H`` states with ``full_segment=False``), shorter at the
+        end of the expert trajectory."""
+        cfg = self.config
+        end = min(self.t_pg + cfg.horizon + int(cfg.full_segment), len(self.expert_obs))
+        return self.objective.normalize(self.expert_obs[self.t_pg: end])
+
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Plan from the real state ``obs (obs_dim,)``; return the action to execute ``(A,)``
         (feasible at ``obs``) and advance the progression."""
@@ -267,8 +284,7 @@ class AlignmentController:
         cfg = self.config
         dev = self._mean.device
         state = torch.as_tensor(obs, dtype=torch.float32, device=dev)
-        seg_end = min(self.t_pg + cfg.horizon, len(self.expert_obs))
-        segment = self.objective.normalize(self.expert_obs[self.t_pg: seg_end])
+        segment = self.target_segment()
         erc = self.expert_actions[self.t_pg: self.t_pg + cfg.erc_horizon]
         self.objective.reset_step(state, segment, erc if len(erc) else None)
         result = self.cem.optimize(self.objective, self._mean)
