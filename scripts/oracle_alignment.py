@@ -131,6 +131,8 @@ def main() -> None:
     parser.add_argument("--bound", type=float, default=None,
                         help="the constraint's bound instead of the paper's (e.g. H+B with 1.0: "
                         "no constraint at all, to separate the planner from the constraint)")
+    parser.add_argument("--noise-beta", type=float, default=0.0,
+                        help="CEM's colored-noise exponent (0 white, 2 iCEM)")
     parser.add_argument("--short-segment", action="store_true",
                         help="score against H expert states instead of H + 1 (the first four "
                         "sessions' off-by-one objective, PlannerConfig.full_segment=False)")
@@ -167,7 +169,7 @@ def main() -> None:
                             cem_iterations=args.iterations, erc_beta=args.erc_beta,
                             termination_penalty=args.termination_penalty,
                             action_choice=args.action_choice, objective=args.objective,
-                            full_segment=not args.short_segment,
+                            full_segment=not args.short_segment, noise_beta=args.noise_beta,
                             progression=args.progression or (
                                 "async" if args.objective == "dtw" else "sync"),
                             state_indices=None if args.state_indices is None else tuple(

@@ -80,3 +80,29 @@ def test_cem_is_reproducible_with_a_generator():
         return cem.optimize(lambda s, r: (s - 0.3).pow(2).sum(dim=(1, 2)), torch.zeros(4, 2))
 
     np.testing.assert_array_equal(run().best_actions.numpy(), run().best_actions.numpy())
+
+
+@pytest.mark.parametrize("horizon", [15, 30])
+def test_powerlaw_noise_has_unit_variance_and_the_asked_smoothness(horizon):
+    from surrogate.planning.cem import powerlaw_noise
+
+    gen = torch.Generator().manual_seed(0)
+    lag1 = {}
+    for beta in (0.0, 2.0):
+        x = powerlaw_noise(beta, 20000, horizon, 2, generator=gen)
+        assert x.shape == (20000, horizon, 2)
+        torch.testing.assert_close(x.var(0), torch.ones(horizon, 2), atol=0.06, rtol=0)
+        lag1[beta] = float((x[:, 1:] * x[:, :-1]).mean())
+    assert abs(lag1[0.0]) < 0.02  # white
+    assert lag1[2.0] > 0.7  # neighbouring steps strongly correlated
+
+
+def test_cem_with_colored_noise_still_finds_the_clipped_minimiser():
+    target = torch.tensor([[0.8, -0.3], [-0.9, 0.05], [0.2, 0.6], [0.1, 0.1]])
+    box = Box(2, 0.5)
+    cem = CEMOptimizer(population=300, elites=30, iterations=15, alpha=0.1,
+                       generator=torch.Generator().manual_seed(0), noise_beta=2.0)
+    result = cem.optimize(_quadratic(target, lambda a: box.project(None, a)), torch.zeros(4, 2))
+    torch.testing.assert_close(result.best_actions, box.project(None, target), atol=0.05, rtol=0)
+    with pytest.raises(ACILError, match="noise_beta"):
+        CEMOptimizer(noise_beta=-1.0)

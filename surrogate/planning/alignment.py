@@ -50,6 +50,9 @@ class PlannerConfig:
     cem_iterations: int = 5
     alpha: float = 0.1
     """CEM momentum."""
+    noise_beta: float = 0.0
+    """Power-law exponent of CEM's sampling noise along the horizon (0: PETS' white noise;
+    2: iCEM's smooth colored noise, ``surrogate.planning.cem.powerlaw_noise``)."""
     rejection_tries: int = 3
     """Redraw rounds for infeasible samples before the exact projection takes over."""
     erc_beta: float = 0.05
@@ -257,7 +260,8 @@ class AlignmentController:
             lower = -upper
             self.objective.samples_are_feasible = True
         self.cem = CEMOptimizer(config.population, config.elites, config.cem_iterations,
-                                config.alpha, lower, upper, device=dev, generator=self.generator)
+                                config.alpha, lower, upper, device=dev, generator=self.generator,
+                                noise_beta=config.noise_beta)
         self.t_pg = 0
         self._mean = torch.zeros(config.horizon, constraint.act_dim, device=dev)
         self._queue: list[np.ndarray] = []

@@ -10,6 +10,7 @@ distribution is fitted to feasible actions only.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -34,6 +35,39 @@ class CEMResult:
     """Best cost of each iteration."""
 
 
+def powerlaw_noise(beta: float, count: int, horizon: int, act_dim: int,
+                   generator: torch.Generator | None = None,
+                   device: str | torch.device = "cpu") -> torch.Tensor:
+    """Standard-normal samples ``(count, horizon, act_dim)`` correlated along the horizon with
+    power spectrum ``1 / f**beta`` (iCEM's colored noise, Pinneri et al. 2020): ``beta = 0`` is
+    white noise, ``beta = 2`` smooth, low-frequency sequences. Every entry has unit variance.
+
+    Built in the frequency domain: Gaussian coefficients scaled by ``f**(-beta / 2)`` (the
+    lowest frequency ``1 / horizon`` stands in for ``f = 0``), then an inverse real FFT,
+    divided by the exact standard deviation that produces.
+    """
+    if beta == 0.0:
+        return torch.randn((count, horizon, act_dim), generator=generator, device=device)
+    freqs = torch.fft.rfftfreq(horizon, device=device)
+    freqs[0] = 1.0 / horizon
+    scale = freqs ** (-beta / 2.0)
+    shape = (count, act_dim, len(freqs))
+    real = torch.randn(shape, generator=generator, device=device) * scale
+    imag = torch.randn(shape, generator=generator, device=device) * scale
+    # the zero (and, for an even horizon, the Nyquist) coefficient of a real signal is real
+    weight = torch.full_like(scale, 4.0)
+    imag[..., 0] = 0.0
+    real[..., 0] *= math.sqrt(2.0)
+    weight[0] = 2.0
+    if horizon % 2 == 0:
+        imag[..., -1] = 0.0
+        real[..., -1] *= math.sqrt(2.0)
+        weight[-1] = 2.0
+    signal = torch.fft.irfft(torch.complex(real, imag), n=horizon)
+    std = torch.sqrt((weight * scale**2).sum()) / horizon
+    return (signal / std).transpose(1, 2).contiguous()
+
+
 class CEMOptimizer:
     """PETS-style CEM.
 
@@ -47,12 +81,16 @@ class CEMOptimizer:
             mean to the nearer bound, as in PETS.
         init_std: initial std as a fraction of ``(upper - lower)``; ``None`` uses PETS' choice
             ``(upper - lower) / 4``.
+        noise_beta: exponent of the sampling noise's power spectrum along the horizon
+            (:func:`powerlaw_noise`): 0 (default) is PETS' white noise; iCEM uses 2-2.5 for
+            locomotion, which samples smooth action sequences.
         generator: torch RNG (device must match).
     """
 
     def __init__(self, population: int = 400, elites: int = 40, iterations: int = 5,
                  alpha: float = 0.1, lower=-1.0, upper=1.0, init_std: float | None = None,
-                 device: str | torch.device = "cpu", generator: torch.Generator | None = None):
+                 device: str | torch.device = "cpu", generator: torch.Generator | None = None,
+                 noise_beta: float = 0.0):
         if not 0 < elites <= population:
             raise ACILError(f"CEM needs 0 < elites <= population, got {elites} and {population}")
         if not 0.0 <= alpha < 1.0:
@@ -62,11 +100,21 @@ class CEMOptimizer:
         self.device = torch.device(device)
         self.lower = torch.as_tensor(lower, dtype=torch.float32, device=self.device)
         self.upper = torch.as_tensor(upper, dtype=torch.float32, device=self.device)
+        if not 0.0 <= noise_beta <= 4.0:
+            raise ACILError(f"CEM noise_beta must be in [0, 4], got {noise_beta}")
         self.init_std = init_std
         self.generator = generator
+        self.noise_beta = noise_beta
 
     def _sample(self, mean: torch.Tensor, std: torch.Tensor, count: int) -> torch.Tensor:
-        noise = torch.randn((count, *mean.shape), generator=self.generator, device=self.device)
+        """``count`` draws shaped like ``mean``: ``(H, A)`` sequences with the configured
+        colored noise, or single steps ``(A,)`` (white) for the objective's redraws."""
+        if mean.dim() == 2 and self.noise_beta > 0:
+            noise = powerlaw_noise(self.noise_beta, count, *mean.shape, generator=self.generator,
+                                   device=self.device)
+        else:
+            noise = torch.randn((count, *mean.shape), generator=self.generator,
+                                device=self.device)
         return torch.maximum(torch.minimum(mean + std * noise, self.upper), self.lower)
 
     def optimize(self, objective: Objective, mean: torch.Tensor) -> CEMResult:
