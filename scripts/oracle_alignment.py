@@ -133,6 +133,8 @@ def main() -> None:
                         "no constraint at all, to separate the planner from the constraint)")
     parser.add_argument("--noise-beta", type=float, default=0.0,
                         help="CEM's colored-noise exponent (0 white, 2 iCEM)")
+    parser.add_argument("--keep-elites", type=int, default=0,
+                        help="iCEM elite memory (elites carried to the next iteration / step)")
     parser.add_argument("--short-segment", action="store_true",
                         help="score against H expert states instead of H + 1 (the first four "
                         "sessions' off-by-one objective, PlannerConfig.full_segment=False)")
@@ -170,6 +172,7 @@ def main() -> None:
                             termination_penalty=args.termination_penalty,
                             action_choice=args.action_choice, objective=args.objective,
                             full_segment=not args.short_segment, noise_beta=args.noise_beta,
+                            keep_elites=args.keep_elites,
                             progression=args.progression or (
                                 "async" if args.objective == "dtw" else "sync"),
                             state_indices=None if args.state_indices is None else tuple(

@@ -106,3 +106,20 @@ def test_cem_with_colored_noise_still_finds_the_clipped_minimiser():
     torch.testing.assert_close(result.best_actions, box.project(None, target), atol=0.05, rtol=0)
     with pytest.raises(ACILError, match="noise_beta"):
         CEMOptimizer(noise_beta=-1.0)
+
+
+def test_kept_elites_make_the_best_cost_monotone_and_initial_candidates_count():
+    target = torch.tensor([[0.3, -0.2], [0.1, 0.4], [-0.5, 0.2]])
+    objective = _quadratic(target, lambda a: a)
+    cem = CEMOptimizer(population=20, elites=4, iterations=8, alpha=0.1, keep_elites=2,
+                       generator=torch.Generator().manual_seed(0), noise_beta=2.0)
+    result = cem.optimize(objective, torch.zeros(3, 2))
+    assert all(b <= a for a, b in zip(result.costs, result.costs[1:]))  # never forgets its best
+    assert result.elites.shape == (4, 3, 2)
+    # the exact minimiser handed in as a candidate is found at once and kept
+    one_shot = CEMOptimizer(population=20, elites=4, iterations=1, keep_elites=1,
+                            generator=torch.Generator().manual_seed(0))
+    found = one_shot.optimize(objective, torch.zeros(3, 2), initial_candidates=target[None])
+    assert found.best_cost == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ACILError, match="keep_elites"):
+        CEMOptimizer(population=10, elites=2, keep_elites=3)

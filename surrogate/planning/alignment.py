@@ -53,6 +53,9 @@ class PlannerConfig:
     noise_beta: float = 0.0
     """Power-law exponent of CEM's sampling noise along the horizon (0: PETS' white noise;
     2: iCEM's smooth colored noise, ``surrogate.planning.cem.powerlaw_noise``)."""
+    keep_elites: int = 0
+    """iCEM's elite memory: elites carried into the next CEM iteration, and the previous real
+    step's elites (shifted by the executed steps) into the first; 0 (PETS) keeps none."""
     rejection_tries: int = 3
     """Redraw rounds for infeasible samples before the exact projection takes over."""
     erc_beta: float = 0.05
@@ -261,7 +264,8 @@ class AlignmentController:
             self.objective.samples_are_feasible = True
         self.cem = CEMOptimizer(config.population, config.elites, config.cem_iterations,
                                 config.alpha, lower, upper, device=dev, generator=self.generator,
-                                noise_beta=config.noise_beta)
+                                noise_beta=config.noise_beta, keep_elites=config.keep_elites)
+        self._elites: torch.Tensor | None = None
         self.t_pg = 0
         self._mean = torch.zeros(config.horizon, constraint.act_dim, device=dev)
         self._queue: list[np.ndarray] = []
@@ -291,7 +295,7 @@ class AlignmentController:
         segment = self.target_segment()
         erc = self.expert_actions[self.t_pg: self.t_pg + cfg.erc_horizon]
         self.objective.reset_step(state, segment, erc if len(erc) else None)
-        result = self.cem.optimize(self.objective, self._mean)
+        result = self.cem.optimize(self.objective, self._mean, self._elites)
         chosen = result.mean if cfg.action_choice == "mean" else result.best_actions
         plan = chosen.double().cpu().numpy()
         # the first action was made feasible at the predicted s_0, which is the real state (the
@@ -304,6 +308,9 @@ class AlignmentController:
         # warm start: shift the CEM mean by the executed steps
         k = cfg.execute_steps
         self._mean = torch.cat([result.mean[k:], torch.zeros(k, c.act_dim, device=dev)])
+        if cfg.keep_elites:  # shifted like the mean; the new last steps repeat the old last
+            elites = result.elites[: cfg.keep_elites]
+            self._elites = torch.cat([elites[:, k:], elites[:, -1:].expand(-1, k, -1)], dim=1)
         if cfg.progression == "sync":
             advance = k
         else:

@@ -33,6 +33,8 @@ class CEMResult:
     """``(H, A)`` final Gaussian mean (for warm-starting the next step)."""
     costs: list[float]
     """Best cost of each iteration."""
+    elites: torch.Tensor | None = None
+    """``(elites, H, A)`` the last iteration's elites, best first (as used by the objective)."""
 
 
 def powerlaw_noise(beta: float, count: int, horizon: int, act_dim: int,
@@ -84,13 +86,16 @@ class CEMOptimizer:
         noise_beta: exponent of the sampling noise's power spectrum along the horizon
             (:func:`powerlaw_noise`): 0 (default) is PETS' white noise; iCEM uses 2-2.5 for
             locomotion, which samples smooth action sequences.
+        keep_elites: how many of an iteration's elites are evaluated again in the next
+            iteration in place of fresh samples, and how many of the caller's
+            ``initial_candidates`` join the first (iCEM's elite memory; 0, PETS, keeps none).
         generator: torch RNG (device must match).
     """
 
     def __init__(self, population: int = 400, elites: int = 40, iterations: int = 5,
                  alpha: float = 0.1, lower=-1.0, upper=1.0, init_std: float | None = None,
                  device: str | torch.device = "cpu", generator: torch.Generator | None = None,
-                 noise_beta: float = 0.0):
+                 noise_beta: float = 0.0, keep_elites: int = 0):
         if not 0 < elites <= population:
             raise ACILError(f"CEM needs 0 < elites <= population, got {elites} and {population}")
         if not 0.0 <= alpha < 1.0:
@@ -105,6 +110,10 @@ class CEMOptimizer:
         self.init_std = init_std
         self.generator = generator
         self.noise_beta = noise_beta
+        if not 0 <= keep_elites <= elites or keep_elites >= population:
+            raise ACILError(f"CEM keep_elites must be in [0, elites] and below the population, "
+                            f"got {keep_elites}")
+        self.keep_elites = keep_elites
 
     def _sample(self, mean: torch.Tensor, std: torch.Tensor, count: int) -> torch.Tensor:
         """``count`` draws shaped like ``mean``: ``(H, A)`` sequences with the configured
@@ -117,17 +126,26 @@ class CEMOptimizer:
                                 device=self.device)
         return torch.maximum(torch.minimum(mean + std * noise, self.upper), self.lower)
 
-    def optimize(self, objective: Objective, mean: torch.Tensor) -> CEMResult:
-        """Minimise ``objective`` over sequences shaped like ``mean (H, A)`` (the warm start)."""
+    def optimize(self, objective: Objective, mean: torch.Tensor,
+                 initial_candidates: torch.Tensor | None = None) -> CEMResult:
+        """Minimise ``objective`` over sequences shaped like ``mean (H, A)`` (the warm start).
+
+        ``initial_candidates (k, H, A)``, e.g. the previous step's elites shifted by one step,
+        replace up to ``keep_elites`` samples of the first iteration."""
         mean = mean.to(self.device, torch.float32).clone()
         span = (self.upper - self.lower).expand_as(mean)
         frac = 0.25 if self.init_std is None else self.init_std
         var = (frac * span) ** 2
         best_cost, best_actions, history = float("inf"), mean.clone(), []
+        kept = None
+        if initial_candidates is not None and self.keep_elites:
+            kept = initial_candidates[: self.keep_elites].to(self.device, torch.float32)
         for _ in range(self.iterations):
             room = torch.minimum(mean - self.lower, self.upper - mean).clamp_min(0.0)
             std = torch.minimum(var.sqrt(), room / 2)
             samples = self._sample(mean, std, self.population)
+            if kept is not None and len(kept):
+                samples[: len(kept)] = torch.maximum(torch.minimum(kept, self.upper), self.lower)
 
             def redraw(h: int, k: int, mean=mean, std=std) -> torch.Tensor:
                 return self._sample(mean[h], std[h], k)
@@ -141,10 +159,11 @@ class CEMOptimizer:
                 raise ACILError("CEM objective returned NaN or inf costs")
             order = torch.argsort(costs)
             elite = used[order[: self.elites]]
+            kept = elite[: self.keep_elites] if self.keep_elites else None
             if costs[order[0]] < best_cost:
                 best_cost = float(costs[order[0]])
                 best_actions = used[order[0]].clone()
             mean = self.alpha * mean + (1 - self.alpha) * elite.mean(0)
             var = self.alpha * var + (1 - self.alpha) * elite.var(0, unbiased=False)
             history.append(float(costs[order[0]]))
-        return CEMResult(best_actions, best_cost, mean, history)
+        return CEMResult(best_actions, best_cost, mean, history, elite)
