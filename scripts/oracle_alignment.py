@@ -139,6 +139,9 @@ def main() -> None:
                         help="score against H expert states instead of H + 1 (the first four "
                         "sessions' off-by-one objective, PlannerConfig.full_segment=False)")
     parser.add_argument("--max-steps", type=int, default=1000)
+    parser.add_argument("--trace", default=None,
+                        help="CSV file: per real step the progression and the min-max "
+                        "normalised error of the reached state against s_e[t_pg]")
     parser.add_argument("--expert-policy", action="store_true",
                         help="instead of planning, run the shipped SAC expert behind the "
                         "projection (needs the expert zip)")
@@ -186,16 +189,25 @@ def main() -> None:
                                          termination_fn=termination_fn(spec.base_id))
         act = controller.act
     start, ret, end, steps = time.time(), 0.0, "steps", 0
+    low = expert.obs.min(0)
+    scale = 1.0 / np.maximum(expert.obs.max(0) - low, 1e-12)
+    trace = []
     while steps < args.max_steps:
         obs, reward, terminated, truncated, _ = env.step(act(obs))
         steps += 1
         ret += float(reward)
+        if controller is not None:
+            trace.append([steps, controller.t_pg, *((obs - expert.obs[controller.t_pg]) * scale)])
         if terminated or truncated:
             end = "terminated" if terminated else "truncated"
             break
         if controller is not None and controller.done:
             end = "expert consumed"
             break
+    if args.trace and trace:
+        header = "step,t_pg," + ",".join(f"err_{i}" for i in range(len(trace[0]) - 2))
+        np.savetxt(args.trace, np.asarray(trace), delimiter=",", header=header, comments="",
+                   fmt="%.4g")
     print(json.dumps({"task": spec.label, "demo": args.demo, "steps": steps,
                       "t_pg": None if controller is None else controller.t_pg,
                       "return": round(ret, 1), "end": end, **vars(args),

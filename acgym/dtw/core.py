@@ -178,7 +178,7 @@ def progression(
     """How many expert states the first planned state of each candidate advanced.
 
     This is DTWIL's progression update (paper, "Progression Management" and "Excluding the
-    Final Expert State"). ``segment = s_e[t_pg : t_pg + H]`` is the expert segment the planner
+    Final Expert State"). ``segment = s_e[t_pg : t_pg + H + 1]`` is the expert segment the planner
     aims at, ``segment[0]`` the expert state the agent is currently aligned with. The rule:
 
     1. drop the segment's final state, ``seg = segment[:-1]`` (so that a candidate of the
