@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -79,6 +80,8 @@ def run_demo(out_dir: str | Path = "runs/demo", n_experts: int = 4, budget: int 
     config = make_config("ACIL/Maze2d-MB-v0", "quick", budget=budget, seed=seed)
     log(f"DTWIL on M+B from shipped demos {chosen}, budget {config.budget} env steps "
         f"(profile quick) -> {out}")
+    if not resume and (out / "dtwil").exists():  # --fresh: start over in the demo's own folder
+        shutil.rmtree(out / "dtwil")
     result = generate_surrogates(config, experts, out / "dtwil", resume=resume, log=log)
     paths = write_surrogates(result, out, command="acil demo",
                              experts_source=f"acil/maze2d-expert-v0 demos {chosen}")
