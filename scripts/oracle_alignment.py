@@ -27,6 +27,7 @@ import torch
 
 import acgym  # noqa: F401  (registers the tasks)
 import acgym.datasets as datasets
+from acgym.dtw import MinMaxNormalizer
 from acgym.envs.maze import VELOCITY_CLIP
 from acgym.tasks import get_task
 from baselines.runner import EXPERT_DATASETS
@@ -189,8 +190,7 @@ def main() -> None:
                                          termination_fn=termination_fn(spec.base_id))
         act = controller.act
     start, ret, end, steps = time.time(), 0.0, "steps", 0
-    low = expert.obs.min(0)
-    scale = 1.0 / np.maximum(expert.obs.max(0) - low, 1e-12)
+    scale = MinMaxNormalizer.fit(expert.obs).scale  # the planner's own normalisation
     trace = []
     while steps < args.max_steps:
         obs, reward, terminated, truncated, _ = env.step(act(obs))

@@ -89,7 +89,7 @@ class PlannerConfig:
     the paper's appendix describes). ``False`` scores them against only ``H`` expert states
     (the first four sessions' objective): then exact tracking is not the minimiser, the
     cheapest plans lag the expert and the progression falls behind (see docs/results/dtwil.md,
-    "The off-by-one segment")."""
+    "Fifth session: an off-by-one in the objective")."""
     model_dtype: str = "float32"
     """Precision of the dynamics network inside the planner: ``"float32"`` or ``"bfloat16"``
     (several times faster on CPUs with AMX/AVX-512-BF16 and on GPUs; see
