@@ -136,6 +136,10 @@ def main() -> None:
                         help="CEM's colored-noise exponent (0 white, 2 iCEM)")
     parser.add_argument("--keep-elites", type=int, default=0,
                         help="iCEM elite memory (elites carried to the next iteration / step)")
+    parser.add_argument("--warm-start", default="zeros", choices=["zeros", "expert"],
+                        help="CEM mean's start and new last steps (PlannerConfig.warm_start)")
+    parser.add_argument("--no-cap-std", action="store_true",
+                        help="drop PETS' std cap at the bounds (PlannerConfig.cap_std=False)")
     parser.add_argument("--short-segment", action="store_true",
                         help="score against H expert states instead of H + 1 (the first four "
                         "sessions' off-by-one objective, PlannerConfig.full_segment=False)")
@@ -176,7 +180,8 @@ def main() -> None:
                             termination_penalty=args.termination_penalty,
                             action_choice=args.action_choice, objective=args.objective,
                             full_segment=not args.short_segment, noise_beta=args.noise_beta,
-                            keep_elites=args.keep_elites,
+                            keep_elites=args.keep_elites, warm_start=args.warm_start,
+                            cap_std=not args.no_cap_std,
                             progression=args.progression or (
                                 "async" if args.objective == "dtw" else "sync"),
                             state_indices=None if args.state_indices is None else tuple(

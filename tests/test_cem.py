@@ -123,3 +123,24 @@ def test_kept_elites_make_the_best_cost_monotone_and_initial_candidates_count():
     assert found.best_cost == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ACILError, match="keep_elites"):
         CEMOptimizer(population=10, elites=2, keep_elites=3)
+
+
+def test_without_the_std_cap_a_mean_at_a_bound_still_explores():
+    """PETS caps the std at half the distance to the nearer bound, so a mean sitting on a bound
+    samples nothing else; with ``cap_std=False`` the samples spread inwards from it."""
+    at_bound = torch.full((4, 2), 1.0)
+    spreads = {}
+    for cap in (True, False):
+        cem = CEMOptimizer(population=50, elites=5, iterations=1, cap_std=cap,
+                           generator=torch.Generator().manual_seed(0))
+        seen = []
+
+        def objective(samples, redraw, seen=seen):
+            seen.append(samples.clone())
+            return samples.sum(dim=(1, 2))
+
+        cem.optimize(objective, at_bound)
+        spreads[cap] = float(seen[0].std())
+        assert float(seen[0].max()) <= 1.0 and float(seen[0].min()) >= -1.0
+    assert spreads[True] == 0.0
+    assert spreads[False] > 0.1

@@ -239,3 +239,25 @@ def test_executing_the_cem_mean_follows_the_expert_and_stays_feasible():
     with pytest.raises(ACILError, match="action_choice"):
         AlignmentController(IntegratorModel(), Box(2, 0.2), obs, acts,
                             PlannerConfig(horizon=6, population=64, action_choice="median"))
+
+
+def test_expert_warm_start_fills_the_plan_with_the_aligned_expert_actions():
+    """``warm_start="expert"`` starts the CEM mean at ``a_e[0..H-1]`` (clipped to the sampling
+    box) and appends ``a_e[t_pg + H - 1]`` after each step; ``"zeros"`` is PETS'."""
+    obs, acts = _line_expert(T=20)
+    acts = acts + np.linspace(0.0, 0.5, len(acts))[:, None]  # distinct, some above the bound
+    H = 5
+    cfg = PlannerConfig(horizon=H, population=4, elites=2, cem_iterations=1, erc_beta=0.0,
+                        warm_start="expert")
+    ctl = AlignmentController(IntegratorModel(), Box(2, 0.3), obs, acts, cfg, seed=0)
+    torch.testing.assert_close(ctl._mean, torch.as_tensor(np.clip(acts[:H], -0.3, 0.3),
+                                                          dtype=torch.float32))
+    ctl.act(obs[0])
+    expected_last = np.clip(acts[ctl.t_pg + H - 1], -0.3, 0.3)
+    torch.testing.assert_close(ctl._mean[-1], torch.as_tensor(expected_last, dtype=torch.float32))
+    zeros = AlignmentController(IntegratorModel(), Box(2, 0.3), obs, acts,
+                                PlannerConfig(horizon=H, population=4, elites=2), seed=0)
+    assert float(zeros._mean.abs().max()) == 0.0
+    with pytest.raises(ACILError, match="warm_start"):
+        AlignmentController(IntegratorModel(), Box(2, 0.3), obs, acts,
+                            PlannerConfig(horizon=H, population=4, elites=2, warm_start="x"))

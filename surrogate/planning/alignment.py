@@ -56,6 +56,14 @@ class PlannerConfig:
     keep_elites: int = 0
     """iCEM's elite memory: elites carried into the next CEM iteration, and the previous real
     step's elites (shifted by the executed steps) into the first; 0 (PETS) keeps none."""
+    cap_std: bool = True
+    """PETS' std cap at half the distance to the nearer action bound; ``False`` only clips the
+    samples (iCEM), so actions at a bound keep exploring."""
+    warm_start: str = "zeros"
+    """Where the CEM mean starts and what fills the horizon's new last steps after a shift:
+    ``"zeros"`` (PETS) or ``"expert"``, the expert's actions aligned with the progression
+    (``a_e[t_pg + h]``, clipped to the sampling bounds; the rollout still makes every applied
+    action feasible)."""
     rejection_tries: int = 3
     """Redraw rounds for infeasible samples before the exact projection takes over."""
     erc_beta: float = 0.05
@@ -264,11 +272,26 @@ class AlignmentController:
             self.objective.samples_are_feasible = True
         self.cem = CEMOptimizer(config.population, config.elites, config.cem_iterations,
                                 config.alpha, lower, upper, device=dev, generator=self.generator,
-                                noise_beta=config.noise_beta, keep_elites=config.keep_elites)
+                                noise_beta=config.noise_beta, keep_elites=config.keep_elites,
+                                cap_std=config.cap_std)
+        if config.warm_start not in ("zeros", "expert"):
+            raise ACILError(f"warm_start must be 'zeros' or 'expert', got {config.warm_start!r}")
         self._elites: torch.Tensor | None = None
         self.t_pg = 0
-        self._mean = torch.zeros(config.horizon, constraint.act_dim, device=dev)
+        self._mean = self._initial_actions(0, config.horizon)
         self._queue: list[np.ndarray] = []
+
+    def _initial_actions(self, start: int, length: int) -> torch.Tensor:
+        """``(length, A)`` actions for steps ``start..start + length - 1`` of a fresh plan:
+        zeros, or (``warm_start="expert"``) the expert's actions there, clipped to the sampling
+        bounds, the last one repeated past the end of the demo."""
+        dev = self.expert_actions.device
+        if self.config.warm_start == "zeros" or len(self.expert_actions) == 0:
+            return torch.zeros(length, self.constraint.act_dim, device=dev)
+        idx = torch.arange(start, start + length, device=dev).clamp_max(
+            len(self.expert_actions) - 1)
+        acts = self.expert_actions[idx]
+        return torch.maximum(torch.minimum(acts, self.cem.upper.to(dev)), self.cem.lower.to(dev))
 
     @property
     def done(self) -> bool:
@@ -305,9 +328,8 @@ class AlignmentController:
         c = self.constraint
         first[0] = c.project(obs if c.needs_obs else None, first[0])
         self._queue = [a for a in first[1:]]
-        # warm start: shift the CEM mean by the executed steps
         k = cfg.execute_steps
-        self._mean = torch.cat([result.mean[k:], torch.zeros(k, c.act_dim, device=dev)])
+        shifted = result.mean[k:]
         if cfg.keep_elites:  # shifted like the mean; the new last steps repeat the old last
             elites = result.elites[: cfg.keep_elites]
             self._elites = torch.cat([elites[:, k:], elites[:, -1:].expand(-1, k, -1)], dim=1)
@@ -317,4 +339,6 @@ class AlignmentController:
             advance = min(self.objective.best_advance, cfg.max_advance) if k == 1 else \
                 self.objective.best_advance
         self.t_pg = min(self.t_pg + advance, len(self.expert_obs) - 1)
+        # warm start: the CEM mean shifted by the executed steps, new last steps appended
+        self._mean = torch.cat([shifted, self._initial_actions(self.t_pg + cfg.horizon - k, k)])
         return first[0]

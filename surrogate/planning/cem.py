@@ -89,13 +89,16 @@ class CEMOptimizer:
         keep_elites: how many of an iteration's elites are evaluated again in the next
             iteration in place of fresh samples, and how many of the caller's
             ``initial_candidates`` join the first (iCEM's elite memory; 0, PETS, keeps none).
+        cap_std: cap the std at half the distance from the mean to the nearer bound (PETS,
+            default). ``False`` keeps the fitted std and only clips the samples to the bounds
+            (iCEM), so a mean at a bound still explores inwards.
         generator: torch RNG (device must match).
     """
 
     def __init__(self, population: int = 400, elites: int = 40, iterations: int = 5,
                  alpha: float = 0.1, lower=-1.0, upper=1.0, init_std: float | None = None,
                  device: str | torch.device = "cpu", generator: torch.Generator | None = None,
-                 noise_beta: float = 0.0, keep_elites: int = 0):
+                 noise_beta: float = 0.0, keep_elites: int = 0, cap_std: bool = True):
         if not 0 < elites <= population:
             raise ACILError(f"CEM needs 0 < elites <= population, got {elites} and {population}")
         if not 0.0 <= alpha < 1.0:
@@ -114,6 +117,7 @@ class CEMOptimizer:
             raise ACILError(f"CEM keep_elites must be in [0, elites] and below the population, "
                             f"got {keep_elites}")
         self.keep_elites = keep_elites
+        self.cap_std = cap_std
 
     def _sample(self, mean: torch.Tensor, std: torch.Tensor, count: int) -> torch.Tensor:
         """``count`` draws shaped like ``mean``: ``(H, A)`` sequences with the configured
@@ -141,8 +145,10 @@ class CEMOptimizer:
         if initial_candidates is not None and self.keep_elites:
             kept = initial_candidates[: self.keep_elites].to(self.device, torch.float32)
         for _ in range(self.iterations):
-            room = torch.minimum(mean - self.lower, self.upper - mean).clamp_min(0.0)
-            std = torch.minimum(var.sqrt(), room / 2)
+            std = var.sqrt()
+            if self.cap_std:
+                room = torch.minimum(mean - self.lower, self.upper - mean).clamp_min(0.0)
+                std = torch.minimum(std, room / 2)
             samples = self._sample(mean, std, self.population)
             if kept is not None and len(kept):
                 samples[: len(kept)] = torch.maximum(torch.minimum(kept, self.upper), self.lower)
