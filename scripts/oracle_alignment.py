@@ -138,6 +138,9 @@ def main() -> None:
                         help="iCEM elite memory (elites carried to the next iteration / step)")
     parser.add_argument("--warm-start", default="zeros", choices=["zeros", "expert"],
                         help="CEM mean's start and new last steps (PlannerConfig.warm_start)")
+    parser.add_argument("--terminal-weight", type=float, default=0.0,
+                        help="terminal cost on the last planned state "
+                        "(PlannerConfig.terminal_weight)")
     parser.add_argument("--no-cap-std", action="store_true",
                         help="drop PETS' std cap at the bounds (PlannerConfig.cap_std=False)")
     parser.add_argument("--short-segment", action="store_true",
@@ -181,7 +184,7 @@ def main() -> None:
                             action_choice=args.action_choice, objective=args.objective,
                             full_segment=not args.short_segment, noise_beta=args.noise_beta,
                             keep_elites=args.keep_elites, warm_start=args.warm_start,
-                            cap_std=not args.no_cap_std,
+                            cap_std=not args.no_cap_std, terminal_weight=args.terminal_weight,
                             progression=args.progression or (
                                 "async" if args.objective == "dtw" else "sync"),
                             state_indices=None if args.state_indices is None else tuple(

@@ -261,3 +261,24 @@ def test_expert_warm_start_fills_the_plan_with_the_aligned_expert_actions():
     with pytest.raises(ACILError, match="warm_start"):
         AlignmentController(IntegratorModel(), Box(2, 0.3), obs, acts,
                             PlannerConfig(horizon=H, population=4, elites=2, warm_start="x"))
+
+
+def test_terminal_weight_adds_the_last_state_gap_to_the_cost():
+    obs, acts = _line_expert()
+    H = 4
+    samples = torch.full((2, H, 2), 0.05)
+    samples[1] = 0.1  # the second plan follows the expert exactly
+    costs = {}
+    for w in (0.0, 3.0):
+        cfg = PlannerConfig(horizon=H, population=2, elites=1, erc_beta=0.0, terminal_weight=w)
+        ctl = AlignmentController(IntegratorModel(), Box(2, 0.5), obs, acts, cfg, seed=0)
+        ctl.objective.reset_step(torch.as_tensor(obs[0], dtype=torch.float32),
+                                 ctl.target_segment(), None)
+        states, _ = ctl.objective.rollout(samples, None)
+        gap = (ctl.objective.normalize(states)[:, -1] - ctl.target_segment()[-1]).norm(dim=-1)
+        costs[w] = ctl.objective(samples, None)[0]
+    torch.testing.assert_close(costs[3.0] - costs[0.0], 3.0 * gap.to(costs[0.0].dtype))
+    assert float(gap[1]) == pytest.approx(0.0, abs=1e-5) and float(gap[0]) > 0
+    with pytest.raises(ACILError, match="terminal_weight"):
+        AlignmentController(IntegratorModel(), Box(2, 0.5), obs, acts,
+                            PlannerConfig(horizon=H, population=2, elites=1, terminal_weight=-1))

@@ -90,6 +90,11 @@ class PlannerConfig:
     """Cost added per predicted state at or after a predicted termination (the env's own
     termination function, ``surrogate.planning.termination``); 0 (default, the paper's
     objective) disables it. Only envs that terminate (Hopper) are affected."""
+    terminal_weight: float = 0.0
+    """Extra cost per unit normalised distance between the plan's last state ``s_H`` and the
+    segment's last expert state (a terminal cost, as stabilising MPC uses): it makes plans end
+    back on the expert's track instead of drifting off it beyond the horizon; 0 (default, the
+    paper's objective) disables it."""
     full_segment: bool = True
     """Score the ``H + 1`` candidate states ``s_0..s_H`` against the ``H + 1`` expert states
     ``s_e[t_pg..t_pg+H]`` (inclusive, so a candidate that follows the expert exactly costs 0 and
@@ -128,6 +133,8 @@ class AlignmentObjective:
         predictor = getattr(model, "predictor", None)
         self._step = predictor(getattr(torch, config.model_dtype)) if predictor else model.step
         self._normalizer = normalizer
+        if config.terminal_weight < 0:
+            raise ACILError(f"terminal_weight must be >= 0, got {config.terminal_weight}")
         if config.termination_penalty < 0:
             raise ACILError(f"termination_penalty must be >= 0, got {config.termination_penalty}")
         self._termination_fn = termination_fn if config.termination_penalty > 0 else None
@@ -206,6 +213,9 @@ class AlignmentObjective:
             costs, advance = batched_dtw(z, self.segment, return_progression=True, first=1)
         if self._termination_fn is not None:
             costs = costs + self.termination_costs(states).to(costs.dtype)
+        if self.config.terminal_weight > 0:
+            gap = (z[:, -1] - self.segment[-1]).norm(dim=-1)
+            costs = costs + self.config.terminal_weight * gap.to(costs.dtype)
         i = int(torch.argmin(costs))
         if float(costs[i]) < self.best_cost:
             self.best_cost, self.best_advance = float(costs[i]), int(advance[i])
