@@ -141,6 +141,10 @@ def main() -> None:
     parser.add_argument("--terminal-weight", type=float, default=0.0,
                         help="terminal cost on the last planned state "
                         "(PlannerConfig.terminal_weight)")
+    parser.add_argument("--expert-candidate", action="store_true",
+                        help="the expert's plan joins CEM's first iteration "
+                        "(PlannerConfig.expert_candidate)")
+    parser.add_argument("--seed", type=int, default=0, help="the planner's seed")
     parser.add_argument("--no-cap-std", action="store_true",
                         help="drop PETS' std cap at the bounds (PlannerConfig.cap_std=False)")
     parser.add_argument("--short-segment", action="store_true",
@@ -185,6 +189,7 @@ def main() -> None:
                             full_segment=not args.short_segment, noise_beta=args.noise_beta,
                             keep_elites=args.keep_elites, warm_start=args.warm_start,
                             cap_std=not args.no_cap_std, terminal_weight=args.terminal_weight,
+                            expert_candidate=args.expert_candidate,
                             progression=args.progression or (
                                 "async" if args.objective == "dtw" else "sync"),
                             state_indices=None if args.state_indices is None else tuple(
@@ -194,7 +199,7 @@ def main() -> None:
                  else SimulatorModel(env.unwrapped, clip))
         controller = AlignmentController(model,
                                          env.get_wrapper_attr("constraint"), expert.obs,
-                                         expert.acts, cfg, seed=0,
+                                         expert.acts, cfg, seed=args.seed,
                                          termination_fn=termination_fn(spec.base_id))
         act = controller.act
     start, ret, end, steps = time.time(), 0.0, "steps", 0

@@ -144,3 +144,10 @@ def test_without_the_std_cap_a_mean_at_a_bound_still_explores():
         assert float(seen[0].max()) <= 1.0 and float(seen[0].min()) >= -1.0
     assert spreads[True] == 0.0
     assert spreads[False] > 0.1
+
+
+def test_initial_candidates_of_the_wrong_shape_are_refused():
+    cem = CEMOptimizer(population=4, elites=2, iterations=1)
+    with pytest.raises(ACILError, match="initial_candidates"):
+        cem.optimize(lambda s, r: s.sum(dim=(1, 2)), torch.zeros(3, 2),
+                     initial_candidates=torch.zeros(1, 2, 2))

@@ -282,3 +282,19 @@ def test_terminal_weight_adds_the_last_state_gap_to_the_cost():
     with pytest.raises(ACILError, match="terminal_weight"):
         AlignmentController(IntegratorModel(), Box(2, 0.5), obs, acts,
                             PlannerConfig(horizon=H, population=2, elites=1, terminal_weight=-1))
+
+
+@pytest.mark.parametrize("expert_candidate", [True, False])
+def test_the_expert_candidate_is_picked_when_it_tracks_best(expert_candidate):
+    """On known dynamics the expert's own plan tracks exactly (cost 0); as a candidate it wins
+    against a handful of random samples, and its first action is executed."""
+    obs, acts = _line_expert()
+    cfg = PlannerConfig(horizon=5, population=4, elites=2, cem_iterations=1, erc_beta=0.0,
+                        expert_candidate=expert_candidate)
+    ctl = AlignmentController(IntegratorModel(), Box(2, 0.5), obs, acts, cfg, seed=0)
+    action = ctl.act(obs[0])
+    if expert_candidate:
+        np.testing.assert_allclose(action, acts[0], atol=1e-6)
+        assert ctl.t_pg == 1
+    else:
+        assert np.abs(action - acts[0]).max() > 1e-3

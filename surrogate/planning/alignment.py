@@ -64,6 +64,11 @@ class PlannerConfig:
     ``"zeros"`` (PETS) or ``"expert"``, the expert's actions aligned with the progression
     (``a_e[t_pg + h]``, clipped to the sampling bounds; the rollout still makes every applied
     action feasible)."""
+    expert_candidate: bool = False
+    """Add the expert's own plan, ``a_e[t_pg .. t_pg + H - 1]`` (clipped to the sampling
+    bounds, made feasible along the rollout like every sample), to CEM's first iteration, so
+    that the planner never picks a plan its model scores worse than replaying the projected
+    expert. False (default) is the paper's sampler."""
     rejection_tries: int = 3
     """Redraw rounds for infeasible samples before the exact projection takes over."""
     erc_beta: float = 0.05
@@ -293,11 +298,15 @@ class AlignmentController:
 
     def _initial_actions(self, start: int, length: int) -> torch.Tensor:
         """``(length, A)`` actions for steps ``start..start + length - 1`` of a fresh plan:
-        zeros, or (``warm_start="expert"``) the expert's actions there, clipped to the sampling
-        bounds, the last one repeated past the end of the demo."""
-        dev = self.expert_actions.device
+        zeros, or (``warm_start="expert"``) :meth:`_expert_actions`."""
         if self.config.warm_start == "zeros" or len(self.expert_actions) == 0:
-            return torch.zeros(length, self.constraint.act_dim, device=dev)
+            return torch.zeros(length, self.constraint.act_dim, device=self.expert_actions.device)
+        return self._expert_actions(start, length)
+
+    def _expert_actions(self, start: int, length: int) -> torch.Tensor:
+        """The expert's actions ``a_e[start .. start + length - 1]`` ``(length, A)``, clipped to
+        the sampling bounds, the last one repeated past the end of the demo."""
+        dev = self.expert_actions.device
         idx = torch.arange(start, start + length, device=dev).clamp_max(
             len(self.expert_actions) - 1)
         acts = self.expert_actions[idx]
@@ -328,7 +337,11 @@ class AlignmentController:
         segment = self.target_segment()
         erc = self.expert_actions[self.t_pg: self.t_pg + cfg.erc_horizon]
         self.objective.reset_step(state, segment, erc if len(erc) else None)
-        result = self.cem.optimize(self.objective, self._mean, self._elites)
+        candidates = self._elites
+        if cfg.expert_candidate:
+            plan = self._expert_actions(self.t_pg, cfg.horizon)[None]
+            candidates = plan if candidates is None else torch.cat([plan, candidates])
+        result = self.cem.optimize(self.objective, self._mean, candidates)
         chosen = result.mean if cfg.action_choice == "mean" else result.best_actions
         plan = chosen.double().cpu().numpy()
         # the first action was made feasible at the predicted s_0, which is the real state (the

@@ -87,8 +87,7 @@ class CEMOptimizer:
             (:func:`powerlaw_noise`): 0 (default) is PETS' white noise; iCEM uses 2-2.5 for
             locomotion, which samples smooth action sequences.
         keep_elites: how many of an iteration's elites are evaluated again in the next
-            iteration in place of fresh samples, and how many of the caller's
-            ``initial_candidates`` join the first (iCEM's elite memory; 0, PETS, keeps none).
+            iteration in place of fresh samples (iCEM's elite memory; 0, PETS, keeps none).
         cap_std: cap the std at half the distance from the mean to the nearer bound (PETS,
             default). ``False`` keeps the fitted std and only clips the samples to the bounds
             (iCEM), so a mean at a bound still explores inwards.
@@ -134,16 +133,21 @@ class CEMOptimizer:
                  initial_candidates: torch.Tensor | None = None) -> CEMResult:
         """Minimise ``objective`` over sequences shaped like ``mean (H, A)`` (the warm start).
 
-        ``initial_candidates (k, H, A)``, e.g. the previous step's elites shifted by one step,
-        replace up to ``keep_elites`` samples of the first iteration."""
+        ``initial_candidates (k, H, A)``, ``k < population`` (e.g. the previous step's elites
+        shifted by one step, or the expert's plan), replace the first ``k`` samples of the
+        first iteration, clipped to the bounds."""
         mean = mean.to(self.device, torch.float32).clone()
         span = (self.upper - self.lower).expand_as(mean)
         frac = 0.25 if self.init_std is None else self.init_std
         var = (frac * span) ** 2
         best_cost, best_actions, history = float("inf"), mean.clone(), []
         kept = None
-        if initial_candidates is not None and self.keep_elites:
-            kept = initial_candidates[: self.keep_elites].to(self.device, torch.float32)
+        if initial_candidates is not None and len(initial_candidates):
+            if len(initial_candidates) >= self.population or \
+                    initial_candidates.shape[1:] != mean.shape:
+                raise ACILError(f"CEM initial_candidates must be (k < {self.population}, "
+                                f"*{tuple(mean.shape)}), got {tuple(initial_candidates.shape)}")
+            kept = initial_candidates.to(self.device, torch.float32)
         for _ in range(self.iterations):
             std = var.sqrt()
             if self.cap_std:
