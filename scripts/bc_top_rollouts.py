@@ -1,0 +1,84 @@
+"""BC on the k lowest-DTW alignment rollouts per expert trajectory of a finished DTWIL run.
+
+DTWIL keeps one surrogate per expert trajectory (the paper's Algorithm 1); this asks whether BC
+gains from more of the run's rollouts. Every rollout of the run is in its checkpoint
+(``dtwil/rollouts.npz``, in the order of ``dtwil/episodes.csv``), so no rerun is needed:
+
+    python scripts/bc_top_rollouts.py --run runs/hb5_h30pen_s0 --k 3 12 --bc-seeds 0 1 2 \\
+        --out docs/results/dtwil_hb5_top_rollouts.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import acgym.datasets as datasets
+from acgym.dtw import metric_normalizer
+from acgym.errors import DatasetError
+from acgym.io_utils import atomic_path
+from acgym.tasks import get_task
+from baselines.evaluation import evaluate_policy
+from baselines.runner import EXPERT_DATASETS
+from surrogate.dtwil import _trajs_from_arrays
+from surrogate.report import EVAL_SEED, _bc_policy
+
+
+def top_rollouts(run: Path, k: int, n_experts: int) -> list:
+    """The ``k`` lowest-DTW rollouts of each of the ``n_experts`` expert trajectories."""
+    rows = list(csv.DictReader(open(run / "dtwil" / "episodes.csv")))
+    rollouts = list(_trajs_from_arrays(run / "dtwil" / "rollouts.npz").values())
+    if len(rows) != len(rollouts):
+        raise DatasetError(f"{run}: {len(rows)} episodes in episodes.csv but {len(rollouts)} "
+                           f"rollouts in rollouts.npz; is the run folder complete?")
+    chosen = []
+    for e in range(n_experts):
+        mine = [i for i, r in enumerate(rows) if int(r["expert"]) == e]
+        chosen += [rollouts[i] for i in sorted(mine, key=lambda i: float(rows[i]["dtw"]))[:k]]
+    return chosen
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run", required=True)
+    parser.add_argument("--k", type=int, nargs="+", default=[1, 3])
+    parser.add_argument("--bc-seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--bc-batches", type=int, default=10_000)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    run = Path(args.run)
+    state = json.loads((run / "dtwil" / "state.json").read_text())
+    spec = get_task(state["config"]["task"])
+    experts = list(datasets.load(EXPERT_DATASETS[spec.base_id]).trajectories)
+    normalizer = metric_normalizer([t.obs for t in experts])
+    env = gym.make(spec.id)
+    rows = []
+    for k in args.k:
+        demos = top_rollouts(run, k, len(experts))
+        scores = []
+        for seed in args.bc_seeds:
+            policy = _bc_policy(env, demos, seed, args.bc_batches)
+            s = evaluate_policy(policy, spec.id, n_episodes=args.episodes, seed=EVAL_SEED,
+                                expert_trajectories=experts, normalizer=normalizer).summary()
+            scores.append(s["score"])
+            row = {"run": str(run), "k": k, "transitions": int(sum(len(t.acts) for t in demos)),
+                   "data_return": float(np.mean([t.rews.sum() for t in demos])),
+                   "bc_seed": seed, "score": s["score"], "d_dtw": s["d_dtw_mean"]}
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+        print(f"k={k}: {len(demos)} rollouts, BC {np.mean(scores):.0f} ± {np.std(scores):.0f}")
+    if args.out:
+        with atomic_path(args.out) as tmp:
+            Path(tmp).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
