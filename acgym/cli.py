@@ -198,7 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
     p.add_argument("--out", required=True, help="run folder (checkpoint + datasets)")
-    p.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
+    p.add_argument("--resume", action="store_true", help="continue the checkpoint in --out "
+                   "(same settings; a larger --budget extends the run)")
     p.add_argument("--max-iterations", type=int, default=None, help="stop after N alignment "
                    "episodes in this call (the run stays resumable); with --resume and 0, "
                    "only write the datasets of the checkpoint as it is")

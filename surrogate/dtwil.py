@@ -256,7 +256,9 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
         config: the run's settings.
         experts: expert trajectories (unconstrained actions).
         out_dir: checkpoint folder; with ``resume=True`` an existing checkpoint is continued
-            (its config must match), without it an existing checkpoint is an error.
+            (its config must match, except that a larger budget extends the run; the last
+            episode before the old budget may have been cut by it), without it an existing
+            checkpoint is an error.
         max_iterations: stop after this many alignment episodes in this call (for tests and
             for splitting a run); the budget still bounds the total.
         tensorboard: also log each episode's DTW, return, length, progression and the
@@ -287,12 +289,21 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
         # fill settings added since the checkpoint was written with their defaults
         saved_config = json.loads(json.dumps(asdict(DTWILConfig.from_dict(saved["config"]))))
         current = json.loads(json.dumps(asdict(config)))
+        # a larger budget extends the run; every other setting must match
+        saved_budget = saved_config["budget"]
+        saved_config["budget"] = current["budget"]
         if saved_config != current:
             diffs = _config_differences(saved_config, current)
             raise ACILError(f"the checkpoint in {out} was made with another config ("
                             + "; ".join(diffs) + "); resume with the same settings (e.g. "
                             "--planner KEY=VALUE) or use a new folder")
         run = RunState(**saved["run"])
+        if config.budget < run.env_steps:
+            raise ACILError(f"the checkpoint in {out} has already used {run.env_steps} env "
+                            f"steps, more than --budget {config.budget}; resume with a budget "
+                            f"of at least {run.env_steps} (it was {saved_budget})")
+        if config.budget != saved_budget:
+            log(f"budget changed from {saved_budget} to {config.budget} env steps")
         run.best_dtw = [math.inf if v is None else v for v in run.best_dtw]
         _load_model_arrays(model, out / "model.npz")
         if (out / "surrogates.npz").exists():

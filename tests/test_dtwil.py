@@ -150,10 +150,17 @@ def test_resume_equals_uninterrupted(tmp_path):
     b = json.loads((tmp_path / "split" / "state.json").read_text())["run"]["history"]
     strip = [{k: v for k, v in h.items() if "seconds" not in k} for h in a]
     assert strip == [{k: v for k, v in h.items() if "seconds" not in k} for h in b]
-    with pytest.raises(ACILError, match="another config.*budget: checkpoint 60, now 61"):
+    with pytest.raises(ACILError, match="already used 60 env steps.*at least 60"):
         generate_surrogates(
-            _tiny_config(budget=61), experts, tmp_path / "split", progress=False, resume=True
+            _tiny_config(budget=59), experts, tmp_path / "split", progress=False, resume=True
         )
+    with pytest.raises(ACILError, match="another config.*horizon: checkpoint 5, now 6"):
+        generate_surrogates(_tiny_config(budget=60, horizon=6), experts, tmp_path / "split",
+                            progress=False, resume=True)
+    # a larger budget extends the run
+    longer = generate_surrogates(_tiny_config(budget=90), experts, tmp_path / "split",
+                                 progress=False, resume=True)
+    assert longer.state.env_steps == 90 and longer.state.iteration > full.state.iteration
 
 
 def test_hopper_termination_function_matches_the_env():
