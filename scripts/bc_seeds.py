@@ -22,19 +22,15 @@ import acgym.datasets as datasets
 from acgym.dtw import metric_normalizer
 from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
-from baselines.evaluation import evaluate_policy
 from baselines.runner import EXPERT_DATASETS
-from surrogate.report import EVAL_SEED, _bc_policy
+from surrogate.report import add_bc_arguments, bc_summary
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", required=True)
     parser.add_argument("--data", nargs="+", required=True)
-    parser.add_argument("--bc-seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--bc-batches", type=int, default=10_000)
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--out", default=None)
+    add_bc_arguments(parser)
     args = parser.parse_args()
     torch.set_num_threads(1)
     spec = get_task(args.task)
@@ -45,9 +41,7 @@ def main() -> None:
     for data in args.data:
         demos = list(datasets.load(data).trajectories)
         for seed in args.bc_seeds:
-            policy = _bc_policy(env, demos, seed, args.bc_batches)
-            s = evaluate_policy(policy, spec.id, n_episodes=args.episodes, seed=EVAL_SEED,
-                                expert_trajectories=experts, normalizer=normalizer).summary()
+            s = bc_summary(env, demos, seed, args.bc_batches, args.episodes, experts, normalizer)
             row = {"data": data, "bc_seed": seed, "score": s["score"],
                    "d_dtw": s["d_dtw_mean"], "projection_rate": s["projection_rate"]}
             print(json.dumps(row), flush=True)

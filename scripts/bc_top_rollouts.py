@@ -24,10 +24,9 @@ from acgym.dtw import metric_normalizer
 from acgym.errors import DatasetError
 from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
-from baselines.evaluation import evaluate_policy
 from baselines.runner import EXPERT_DATASETS
 from surrogate.dtwil import _trajs_from_arrays
-from surrogate.report import EVAL_SEED, _bc_policy
+from surrogate.report import add_bc_arguments, bc_summary
 
 
 def top_rollouts(run: Path, k: int, n_experts: int) -> list:
@@ -48,10 +47,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", required=True)
     parser.add_argument("--k", type=int, nargs="+", default=[1, 3])
-    parser.add_argument("--bc-seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--bc-batches", type=int, default=10_000)
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--out", default=None)
+    add_bc_arguments(parser)
     args = parser.parse_args()
     torch.set_num_threads(1)
     run = Path(args.run)
@@ -65,9 +61,7 @@ def main() -> None:
         demos = top_rollouts(run, k, len(experts))
         scores = []
         for seed in args.bc_seeds:
-            policy = _bc_policy(env, demos, seed, args.bc_batches)
-            s = evaluate_policy(policy, spec.id, n_episodes=args.episodes, seed=EVAL_SEED,
-                                expert_trajectories=experts, normalizer=normalizer).summary()
+            s = bc_summary(env, demos, seed, args.bc_batches, args.episodes, experts, normalizer)
             scores.append(s["score"])
             row = {"run": str(run), "k": k, "transitions": int(sum(len(t.acts) for t in demos)),
                    "data_return": float(np.mean([t.rews.sum() for t in demos])),

@@ -31,13 +31,32 @@ def _bc_policy(env, demos, seed: int, n_batches: int):
     return bc.policy
 
 
+def bc_summary(env, demos, seed: int, n_batches: int, episodes: int, experts,
+               normalizer) -> dict:
+    """Train BC on ``demos`` and evaluate it behind the projection of ``env``'s task on
+    ``episodes`` episodes (reset seeds ``EVAL_SEED + k``); the evaluation's summary (``score``,
+    ``d_dtw_mean`` against ``experts``, ``projection_rate``, ...)."""
+    from baselines.evaluation import evaluate_policy
+
+    policy = _bc_policy(env, demos, seed, n_batches)
+    return evaluate_policy(policy, env.spec.id, n_episodes=episodes, seed=EVAL_SEED,
+                           expert_trajectories=experts, normalizer=normalizer).summary()
+
+
+def add_bc_arguments(parser) -> None:
+    """``--bc-seeds``, ``--bc-batches``, ``--episodes`` and ``--out`` of the BC scripts."""
+    parser.add_argument("--bc-seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--bc-batches", type=int, default=10_000)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--out", default=None)
+
+
 def evaluate_run(run_dir, experts, n_batches: int = 10_000, episodes: int = 50) -> dict:
     """Scores of one DTWIL run folder (its seed is read from its checkpoint)."""
     import gymnasium as gym
 
     import acgym.datasets as datasets
     from acgym.dtw import metric_normalizer
-    from baselines.evaluation import evaluate_policy
 
     run_dir = Path(run_dir)
     state = json.loads((run_dir / "dtwil" / "state.json").read_text())
@@ -55,10 +74,7 @@ def evaluate_run(run_dir, experts, n_batches: int = 10_000, episodes: int = 50) 
     out["surrogate_score"] = float(np.mean(sur_returns > 0)) if maze else \
         float(np.mean(sur_returns))
     for name, demos in (("projected_bc", experts), ("dtwil_bc", surrogate.trajectories)):
-        policy = _bc_policy(env, demos, seed, n_batches)
-        result = evaluate_policy(policy, task, n_episodes=episodes, seed=EVAL_SEED,
-                                 expert_trajectories=experts, normalizer=normalizer)
-        summary = result.summary()
+        summary = bc_summary(env, demos, seed, n_batches, episodes, experts, normalizer)
         out[f"{name}_score"] = summary["score"]
         out[f"{name}_d_dtw"] = summary["d_dtw_mean"]
         out[f"{name}_projection_rate"] = summary["projection_rate"]
