@@ -111,7 +111,20 @@ PROFILES: dict[str, dict] = {
 #: horizon of 10 fails demo 0 and 30 reaches its goal; demo 1 takes 553 steps at horizon 30 and
 #: 477 at 50. With the learned ensemble (quick profile, 50K steps, seed 0) the surrogates reach
 #: the goal in 26 % / 63 % / 83 % of the demos at horizons 10 / 30 / 50 (``docs/results/dtwil.md``).
-TASK_PLANNER_DEFAULTS: dict[str, dict] = {"ACIL/Maze2d-v0": {"horizon": 50}}
+#: Hopper: the setting of the best H+B and H+M runs (fifth and sixth sessions): 30 steps ahead,
+#: a termination penalty of 10 for plans predicted to fall, smooth (beta 2) CEM samples, and the
+#: DTW counting torso height and angle three times and each joint angle twice (the hopper falls
+#: when its pose drifts; velocities alone do not show that in time).
+HOPPER_POSITION_WEIGHTED: tuple[int, ...] = (0, 0, 0, 1, 1, 1, 2, 2, 3, 3, 4, 4, 5, 6, 7, 8, 9, 10)
+TASK_PLANNER_DEFAULTS: dict[str, dict] = {
+    "ACIL/Maze2d-v0": {"horizon": 50},
+    "ACIL/Hopper-v0": {
+        "horizon": 30,
+        "termination_penalty": 10.0,
+        "noise_beta": 2.0,
+        "state_indices": list(HOPPER_POSITION_WEIGHTED),
+    },
+}
 
 
 def make_config(task: str, profile: str = "paper", **overrides) -> DTWILConfig:

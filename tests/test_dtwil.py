@@ -12,7 +12,7 @@ import acgym.datasets as datasets
 from acgym.constraints import Box
 from acgym.dtw import batched_dtw
 from acgym.errors import ACILError
-from surrogate.dtwil import generate_surrogates, make_config
+from surrogate.dtwil import HOPPER_POSITION_WEIGHTED, generate_surrogates, make_config
 from surrogate.export import write_surrogates
 from surrogate.planning.alignment import AlignmentController, AlignmentObjective, PlannerConfig
 
@@ -212,7 +212,12 @@ def test_termination_penalty_counts_states_from_the_first_predicted_termination(
 def test_task_planner_defaults_sit_between_the_profile_and_the_overrides():
     assert make_config("M+B", "quick").planner.horizon == 50  # Maze2d: TASK_PLANNER_DEFAULTS
     assert make_config("M+B", "quick", planner={"horizon": 12}).planner.horizon == 12
-    assert make_config("H+B", "quick").planner.horizon == 10  # the profile's own value
+    assert make_config("HC+B", "quick").planner.horizon == 10  # the profile's own value
+    hopper = make_config("H+M", "medium").planner  # Hopper: the best H+B/H+M runs' setting
+    assert (hopper.horizon, hopper.termination_penalty, hopper.noise_beta) == (30, 10.0, 2.0)
+    assert hopper.state_indices == HOPPER_POSITION_WEIGHTED
+    assert hopper.population == 200  # compute settings stay the profile's
+    assert make_config("H+B", "medium", planner={"noise_beta": 0.0}).planner.noise_beta == 0.0
     with pytest.raises(ACILError):
         make_config("X+Y", "quick")
 
