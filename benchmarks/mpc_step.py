@@ -113,6 +113,39 @@ def plain_mpc_step(model: PlainEnsemble, state, segment, low, scale, cfg, bound)
     return best[0]
 
 
+def step_parts(ens: ProbabilisticEnsemble, cfg: PlannerConfig) -> dict:
+    """The ACIL step's parts, each as a function to time alone: the model calls of one step
+    (fast predictor on ``(E, P / E, .)``), only their square hidden-layer matmuls, and the DTW
+    calls on random candidates of the step's shape."""
+    from acgym.dtw import batched_dtw
+    from surrogate.models.fast_predictor import build_predictor
+
+    step = build_predictor(ens)
+    n_calls = cfg.cem_iterations * cfg.horizon
+    B = cfg.population // E
+    obs, act = torch.randn(E, B, OBS), torch.rand(E, B, ACT) - 0.5
+    gen = torch.Generator().manual_seed(0)
+    x, w = torch.randn(E, B, HIDDEN + 1), torch.randn(E, HIDDEN + 1, HIDDEN + 1)
+    rng = np.random.default_rng(0)
+    z = rng.random((cfg.population, cfg.horizon + 1, OBS), dtype=np.float32)
+    seg = rng.random((cfg.horizon + 1, OBS), dtype=np.float32)
+
+    def model_calls():
+        s = obs
+        for _ in range(n_calls):
+            s = step(s, act, generator=gen)
+
+    def square_matmuls():
+        for _ in range(n_calls * (LAYERS - 1)):
+            torch.bmm(x, w)
+
+    def dtw():
+        for _ in range(cfg.cem_iterations):
+            batched_dtw(z, seg, return_progression=True, first=1)
+
+    return {"model calls": model_calls, "square matmuls": square_matmuls, "dtw": dtw}
+
+
 def interleaved_times(fns: dict, repeats: int) -> dict[str, np.ndarray]:
     """Time each function ``repeats`` times, round robin, so that a change in the machine's
     load hits every method alike; returns the per-round times (seconds) of each."""
@@ -131,6 +164,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--breakdown", action="store_true",
+                        help="also time, in the same rounds, the step's parts alone: the 150 "
+                        "model calls, their 450 square 201 x 201 matmuls, and the 5 DTW calls")
     parser.add_argument("--gflops", type=float, default=None,
                         help="matmul throughput for the floor (GFLOP/s); default: measured in "
                         "this process on a 2048 x 2048 float32 matmul, interleaved with the "
@@ -160,11 +196,14 @@ def main() -> None:
     s0 = torch.as_tensor(state, dtype=torch.float32)
 
     big = torch.randn(2048, 2048)
-    times = interleaved_times({
+    fns = {
         "ours": ours, "bf16": lambda: ours(ctl16),
         "plain": lambda: plain_mpc_step(plain, s0, segment, low, scale, cfg, bound),
         "matmul": lambda: torch.mm(big, big),
-    }, args.repeats)
+    }
+    if args.breakdown:
+        fns.update(step_parts(ens, cfg))
+    times = interleaved_times(fns, args.repeats)
     t_ours, t_bf16, t_plain = (float(np.median(times[k])) for k in ("ours", "bf16", "plain"))
     flops = model_flops(cfg.population, cfg.horizon, cfg.cem_iterations)
     measured_gflops = 2 * 2048**3 / float(np.median(times["matmul"])) / 1e9
@@ -184,6 +223,18 @@ def main() -> None:
     print(f"model FLOPs {flops / 1e9:.1f} GFLOP -> floor {floor * 1e3:.0f} ms at "
           f"{gflops:.0f} GFLOP/s; ACIL is x{t_ours / floor:.2f} the floor "
           f"(bfloat16 x{t_bf16 / floor:.2f})")
+    if args.breakdown:
+        n_square = cfg.cem_iterations * cfg.horizon * (LAYERS - 1)
+        t_square = float(np.median(times["square matmuls"]))
+        square_gflops = 2 * E * (cfg.population // E) * (HIDDEN + 1) ** 2 * n_square / t_square
+        print("parts of the ACIL step, each alone (medians):")
+        print(f"  model calls          {np.median(times['model calls']) * 1e3:8.1f} ms "
+              f"({cfg.cem_iterations * cfg.horizon} calls of the fast predictor)")
+        print(f"  square matmuls       {t_square * 1e3:8.1f} ms "
+              f"({n_square} bmm of (5, {cfg.population // E}, {HIDDEN + 1}) x "
+              f"({HIDDEN + 1}, {HIDDEN + 1}): {square_gflops / 1e9:.0f} GFLOP/s)")
+        print(f"  DTW                  {np.median(times['dtw']) * 1e3:8.1f} ms "
+              f"({cfg.cem_iterations} batched calls)")
 
 
 if __name__ == "__main__":
