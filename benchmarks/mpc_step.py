@@ -231,7 +231,7 @@ def main() -> None:
         print(f"  model calls          {np.median(times['model calls']) * 1e3:8.1f} ms "
               f"({cfg.cem_iterations * cfg.horizon} calls of the fast predictor)")
         print(f"  square matmuls       {t_square * 1e3:8.1f} ms "
-              f"({n_square} bmm of (5, {cfg.population // E}, {HIDDEN + 1}) x "
+              f"({n_square} bmm of ({E}, {cfg.population // E}, {HIDDEN + 1}) x "
               f"({HIDDEN + 1}, {HIDDEN + 1}): {square_gflops / 1e9:.0f} GFLOP/s)")
         print(f"  DTW                  {np.median(times['dtw']) * 1e3:8.1f} ms "
               f"({cfg.cem_iterations} batched calls)")

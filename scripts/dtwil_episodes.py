@@ -1,6 +1,6 @@
 """What a DTWIL run's alignment episodes did, from its checkpoint (``episodes.csv``): count,
-length, return, why they ended, and, for the kept surrogates, the success rate by the length of
-their expert demo (Maze2d).
+length, return, why they ended, the lengths of the kept surrogates, and, for them, the success
+rate by the length of their expert demo (Maze2d).
 
     python scripts/dtwil_episodes.py --run runs/hm_h30pen_s0
     python scripts/dtwil_episodes.py --run runs/mb_h30_s0 --experts acil/maze2d-expert-v0
@@ -39,6 +39,9 @@ def main() -> None:
     cut = [int(r["t_pg"]) / int(r["expert_len"]) for r in rows if r["end"] == "truncated"]
     if cut:  # how far along its expert an episode cut by the env's time limit had come
         summary["truncated_progress_median"] = float(np.median(cut))
+    if (run / "surrogate.hdf5").exists():  # lengths of the kept surrogates, shortest first
+        summary["kept_steps"] = sorted(len(t.acts) for t in
+                                       datasets.load(run / "surrogate.hdf5").trajectories)
     if args.experts is not None:
         surrogates = datasets.load(run / "surrogate.hdf5")
         if "Maze2d" not in surrogates.metadata.env_id:
