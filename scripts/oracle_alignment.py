@@ -12,6 +12,7 @@ loop over candidates): about 1 s per real step for horizon 15 and population 100
     python scripts/oracle_alignment.py --task H+B --expert-policy   # projected SAC expert
     python scripts/oracle_alignment.py --task M+B --horizon 30 --max-steps 600
     python scripts/oracle_alignment.py --task H+B --experts acil/hopper-robust-expert-v0
+    python scripts/oracle_alignment.py --task H+M --candidate-bc acil/hopper-expert-v0
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from baselines.runner import EXPERT_DATASETS
 from surrogate.dtwil import reset_to_expert_start
 from surrogate.planning.alignment import AlignmentController, PlannerConfig
 from surrogate.planning.termination import termination_fn
+from surrogate.report import _bc_policy
 
 #: the shipped SAC expert policy of each MuJoCo base env (acgym/data/experts/NAME.zip)
 EXPERT_POLICIES = {"ACIL/Hopper-v0": "hopper", "ACIL/HalfCheetah-v0": "halfcheetah"}
@@ -112,6 +114,25 @@ class MazeSimulatorModel(_MujocoStepModel):
         out[:2], out[2:4] = self.data.qpos[:2], self.data.qvel[:2]
 
 
+def policy_rollout_candidates(policy, model, constraint, horizon: int):
+    """``candidate_fn`` for :class:`AlignmentController`: the SB3 ``policy`` rolled out for
+    ``horizon`` steps through ``model`` from the real state, each action projected at the
+    predicted state it is applied at; ``(1, horizon, A)``."""
+
+    def candidates(obs: np.ndarray, t_pg: int) -> torch.Tensor:
+        s = torch.as_tensor(obs, dtype=torch.float32)[None]
+        acts = []
+        for _ in range(horizon):
+            a = policy.predict(s.numpy(), deterministic=True)[0]
+            a = constraint.project(s.double().numpy() if constraint.needs_obs else None, a)
+            a = torch.as_tensor(a, dtype=torch.float32)
+            acts.append(a[0])
+            s = model.step(s, a)
+        return torch.stack(acts)[None]
+
+    return candidates
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="H+B")
@@ -159,6 +180,14 @@ def main() -> None:
                         "projection (needs the expert zip)")
     parser.add_argument("--experts", default=None,
                         help="expert dataset id or file (default: the task's shipped demos)")
+    parser.add_argument("--candidate-bc", default=None,
+                        help="dataset id or file: train BC on it (behind nothing) and, at every "
+                        "real step, add its rollout through the planner's model (each action "
+                        "projected at its predicted state) to CEM's first iteration "
+                        "(AlignmentController's candidate_fn): does a good proposal keep the "
+                        "planner up, or does the objective prefer plans that fall?")
+    parser.add_argument("--candidate-bc-batches", type=int, default=3000)
+    parser.add_argument("--candidate-bc-seed", type=int, default=0)
     parser.add_argument("--policy", default=None,
                         help="with --expert-policy: this SB3 zip instead of the shipped one")
     args = parser.parse_args()
@@ -197,10 +226,17 @@ def main() -> None:
         clip = 10.0 if spec.base_id == "ACIL/Hopper-v0" else None
         model = (MazeSimulatorModel(env.unwrapped) if is_maze
                  else SimulatorModel(env.unwrapped, clip))
-        controller = AlignmentController(model,
-                                         env.get_wrapper_attr("constraint"), expert.obs,
-                                         expert.acts, cfg, seed=args.seed,
-                                         termination_fn=termination_fn(spec.base_id))
+        constraint = env.get_wrapper_attr("constraint")
+        candidate_fn = None
+        if args.candidate_bc:
+            candidate_fn = policy_rollout_candidates(
+                _bc_policy(env, list(datasets.load(args.candidate_bc).trajectories),
+                           args.candidate_bc_seed, args.candidate_bc_batches),
+                model, constraint, args.horizon)
+        controller = AlignmentController(model, constraint, expert.obs, expert.acts, cfg,
+                                         seed=args.seed,
+                                         termination_fn=termination_fn(spec.base_id),
+                                         candidate_fn=candidate_fn)
         act = controller.act
     start, ret, end, steps = time.time(), 0.0, "steps", 0
     scale = MinMaxNormalizer.fit(expert.obs).scale  # the planner's own normalisation

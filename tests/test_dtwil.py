@@ -310,3 +310,27 @@ def test_the_expert_candidate_is_picked_when_it_tracks_best(expert_candidate):
         assert ctl.t_pg == 1
     else:
         assert np.abs(action - acts[0]).max() > 1e-3
+
+
+def test_candidate_fn_proposals_join_cem_and_win_when_they_track_best():
+    """A ``candidate_fn`` proposing the expert's plan (here from the real state and t_pg, as a
+    policy rolled out through the model would) is executed when it tracks best; a proposal of
+    the wrong shape is refused with our error."""
+    obs, acts = _line_expert()
+    cfg = PlannerConfig(horizon=5, population=4, elites=2, cem_iterations=1, erc_beta=0.0)
+    seen = []
+
+    def propose(state, t_pg):
+        seen.append((np.asarray(state).copy(), t_pg))
+        return np.asarray(acts[t_pg: t_pg + 5])[None]
+
+    ctl = AlignmentController(IntegratorModel(), Box(2, 0.5), obs, acts, cfg, seed=0,
+                              candidate_fn=propose)
+    action = ctl.act(obs[0])
+    np.testing.assert_allclose(action, acts[0], atol=1e-6)
+    assert ctl.t_pg == 1 and seen[0][1] == 0
+    np.testing.assert_allclose(seen[0][0], obs[0])
+    bad = AlignmentController(IntegratorModel(), Box(2, 0.5), obs, acts, cfg, seed=0,
+                              candidate_fn=lambda state, t_pg: np.zeros((1, 4, 2)))
+    with pytest.raises(ACILError, match="candidate_fn must return"):
+        bad.act(obs[0])

@@ -249,11 +249,15 @@ class AlignmentController:
         seed: seeds the CEM sampler and the model noise.
         termination_fn: the env's termination function on observations (used only with
             ``config.termination_penalty > 0``; see ``surrogate.planning.termination``).
+        candidate_fn: optional ``candidate_fn(obs (obs_dim,), t_pg) -> (k, H, A)`` action
+            sequences that join CEM's first iteration at every real step (a policy-guided
+            planner's proposals, e.g. a policy rolled out through the model; made feasible
+            along the rollout like every sample). None (default) is the paper's sampler.
     """
 
     def __init__(self, model: ProbabilisticEnsemble, constraint: Constraint,
                  expert_obs: np.ndarray, expert_actions: np.ndarray, config: PlannerConfig,
-                 seed: int = 0, termination_fn=None):
+                 seed: int = 0, termination_fn=None, candidate_fn=None):
         dev = model.device
         self.config, self.constraint = config, constraint
         self.generator = torch.Generator(device=dev).manual_seed(seed)
@@ -294,6 +298,7 @@ class AlignmentController:
         self._elites: torch.Tensor | None = None
         self.t_pg = 0
         self._mean = self._initial_actions(0, config.horizon)
+        self.candidate_fn = candidate_fn
         self._queue: list[np.ndarray] = []
 
     def _initial_actions(self, start: int, length: int) -> torch.Tensor:
@@ -341,6 +346,14 @@ class AlignmentController:
         if cfg.expert_candidate:
             plan = self._expert_actions(self.t_pg, cfg.horizon)[None]
             candidates = plan if candidates is None else torch.cat([plan, candidates])
+        if self.candidate_fn is not None:
+            extra = torch.as_tensor(self.candidate_fn(obs, self.t_pg), dtype=torch.float32,
+                                    device=dev)
+            if extra.dim() != 3 or extra.shape[1:] != self._mean.shape:
+                raise ACILError(f"candidate_fn must return (k, {cfg.horizon}, "
+                                f"{self._mean.shape[1]}) action sequences, got "
+                                f"{tuple(extra.shape)}")
+            candidates = extra if candidates is None else torch.cat([extra, candidates])
         result = self.cem.optimize(self.objective, self._mean, candidates)
         chosen = result.mean if cfg.action_choice == "mean" else result.best_actions
         plan = chosen.double().cpu().numpy()

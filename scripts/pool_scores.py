@@ -1,0 +1,90 @@
+"""Pool the BC scores of several result JSONs into the two columns of the DTWIL table.
+
+The DTWIL table's main rows are means over DTWIL seeds times BC seeds, gathered from the
+outputs of ``scripts/dtwil_results.py`` (one BC per run, at the run's seed, on both the
+expert demos and the run's surrogates) and ``scripts/bc_seeds.py`` (more BC seeds). This
+prints, per column, every score, their mean ± std (population std, ``ddof=0``) and count:
+
+    python scripts/pool_scores.py docs/results/dtwil_hm7_beta2_posw_30k_s1.json \\
+        docs/results/dtwil_hm7_s1_beta2_posw_30k_bc_seeds.json ...
+
+A projected-BC score is a BC on an expert dataset (``acil/...-expert-v0``); it depends only on
+the BC seed, so one seed found in several files counts once (the files must agree on it).
+Every other dataset is DTWIL's surrogate data, counted once per (dataset, BC seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from acgym.errors import DatasetError
+
+
+def _run_name(data: str) -> str:
+    """A run folder and its ``surrogate.hdf5`` name the same data."""
+    return data[: -len("/surrogate.hdf5")] if data.endswith("/surrogate.hdf5") else data
+
+
+def _rows(path: Path) -> list[dict]:
+    """``(column, data, bc_seed, score)`` rows of one JSON file of either script."""
+    try:
+        content = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise DatasetError(f"{path}: not a readable results JSON ({err})") from err
+    rows = []
+    if isinstance(content, list):  # scripts/bc_seeds.py
+        for r in content:
+            expert = str(r["data"]).startswith("acil/")
+            rows.append({"column": "projected BC" if expert else "DTWIL+BC",
+                         "data": "expert" if expert else _run_name(r["data"]),
+                         "bc_seed": r["bc_seed"],
+                         "score": r["score"]})
+    elif isinstance(content, dict) and "runs" in content:  # scripts/dtwil_results.py
+        for run in content["runs"]:
+            rows.append({"column": "projected BC", "data": "expert", "bc_seed": run["seed"],
+                         "score": run["projected_bc_score"]})
+            rows.append({"column": "DTWIL+BC", "data": _run_name(run["run"]),
+                         "bc_seed": run["seed"],
+                         "score": run["dtwil_bc_score"]})
+    else:
+        raise DatasetError(f"{path}: neither a bc_seeds.py list nor a dtwil_results.py "
+                           f"object with 'runs'")
+    return rows
+
+
+def pool(paths: list[Path]) -> dict[str, list[tuple[str, int, float]]]:
+    """Column -> ``(data, bc_seed, score)`` entries, each (data, BC seed) once."""
+    seen: dict[tuple[str, str, int], float] = {}
+    for path in paths:
+        for r in _rows(path):
+            key = (r["column"], r["data"], int(r["bc_seed"]))
+            if key in seen and abs(seen[key] - r["score"]) > 1e-6 * max(1.0, abs(r["score"])):
+                raise DatasetError(f"{path}: {key[0]} of {key[1]} at BC seed {key[2]} is "
+                                   f"{r['score']}, another file has {seen[key]}")
+            seen[key] = float(r["score"])
+    out: dict[str, list[tuple[str, int, float]]] = {}
+    for (column, data, seed), score in sorted(seen.items()):
+        out.setdefault(column, []).append((data, seed, score))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("files", nargs="+", type=Path)
+    args = parser.parse_args()
+    for column, entries in pool(args.files).items():
+        scores = np.array([s for _, _, s in entries])
+        fmt = "{:.2f}" if np.all(np.abs(scores) <= 1.0) else "{:.0f}"
+        listed = " / ".join(fmt.format(s) for s in scores)
+        print(f"{column}: {fmt.format(scores.mean())} ± {fmt.format(scores.std())} "
+              f"over {len(scores)} policies: {listed}")
+        for data, seed, score in entries:
+            print(f"  {data}  BC seed {seed}: {fmt.format(score)}")
+
+
+if __name__ == "__main__":
+    main()
