@@ -11,6 +11,11 @@ prints, per column, every score, their mean ± std (population std, ``ddof=0``) 
 A projected-BC score is a BC on an expert dataset (``acil/...-expert-v0``); it depends only on
 the BC seed, so one seed found in several files counts once (the files must agree on it).
 Every other dataset is DTWIL's surrogate data, counted once per (dataset, BC seed).
+
+With both columns present it also prints the difference of their means (DTWIL+BC minus
+projected BC) with a 95 % bootstrap interval: projected BC's scores are resampled over BC
+seeds; DTWIL+BC's hierarchically, over DTWIL runs and then over BC seeds within each drawn run
+(the policies of one run share its surrogates, so they are not independent draws).
 """
 
 from __future__ import annotations
@@ -72,11 +77,32 @@ def pool(paths: list[Path]) -> dict[str, list[tuple[str, int, float]]]:
     return out
 
 
+def bootstrap_difference(dtwil: list[tuple[str, int, float]], projected: list[float],
+                         n: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
+    """Difference of means (DTWIL+BC - projected BC) and its 95 % bootstrap interval; DTWIL's
+    entries ``(run, bc_seed, score)`` are resampled by run, then by BC seed within a run."""
+    rng = np.random.default_rng(seed)
+    runs: dict[str, list[float]] = {}
+    for run, _, score in dtwil:
+        runs.setdefault(run, []).append(score)
+    groups = [np.asarray(v) for v in runs.values()]
+    proj = np.asarray(projected)
+    diffs = np.empty(n)
+    for k in range(n):
+        drawn = [groups[i] for i in rng.integers(len(groups), size=len(groups))]
+        d_mean = np.mean(np.concatenate([g[rng.integers(len(g), size=len(g))] for g in drawn]))
+        diffs[k] = d_mean - proj[rng.integers(len(proj), size=len(proj))].mean()
+    point = np.mean([s for _, _, s in dtwil]) - proj.mean()
+    low, high = np.percentile(diffs, [2.5, 97.5])
+    return float(point), float(low), float(high)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("files", nargs="+", type=Path)
     args = parser.parse_args()
-    for column, entries in pool(args.files).items():
+    pooled = pool(args.files)
+    for column, entries in pooled.items():
         scores = np.array([s for _, _, s in entries])
         fmt = "{:.2f}" if np.all(np.abs(scores) <= 1.0) else "{:.0f}"
         listed = " / ".join(fmt.format(s) for s in scores)
@@ -84,6 +110,12 @@ def main() -> None:
               f"over {len(scores)} policies: {listed}")
         for data, seed, score in entries:
             print(f"  {data}  BC seed {seed}: {fmt.format(score)}")
+    if {"DTWIL+BC", "projected BC"} <= pooled.keys():
+        projected = [s for _, _, s in pooled["projected BC"]]
+        point, low, high = bootstrap_difference(pooled["DTWIL+BC"], projected)
+        fmt = "{:.2f}" if abs(point) <= 1.0 and abs(high) <= 1.0 else "{:.0f}"
+        print(f"DTWIL+BC - projected BC: {fmt.format(point)}, 95 % bootstrap interval "
+              f"[{fmt.format(low)}, {fmt.format(high)}]")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,67 @@
+"""``scripts/pool_scores.py``: pooling the DTWIL table's columns from result JSONs."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from acgym.errors import DatasetError
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "pool_scores.py"
+
+
+@pytest.fixture(scope="module")
+def pool_scores():
+    spec = importlib.util.spec_from_file_location("pool_scores", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _write(path, content):
+    path.write_text(json.dumps(content))
+    return path
+
+
+def _results(run, seed, projected, dtwil):
+    return {"expert_score": 1.0, "runs": [{"run": run, "seed": seed,
+                                           "projected_bc_score": projected,
+                                           "dtwil_bc_score": dtwil}]}
+
+
+def test_pool_counts_each_policy_once_and_names_runs_alike(pool_scores, tmp_path):
+    a = _write(tmp_path / "a.json", _results("runs/x", 0, 10.0, 20.0))
+    b = _write(tmp_path / "b.json", [
+        {"data": "runs/x/surrogate.hdf5", "bc_seed": 1, "score": 30.0},
+        {"data": "acil/hopper-expert-v0", "bc_seed": 0, "score": 10.0},  # same as in a.json
+        {"data": "acil/hopper-expert-v0", "bc_seed": 1, "score": 14.0}])
+    pooled = pool_scores.pool([a, b])
+    assert pooled["DTWIL+BC"] == [("runs/x", 0, 20.0), ("runs/x", 1, 30.0)]
+    assert pooled["projected BC"] == [("expert", 0, 10.0), ("expert", 1, 14.0)]
+
+
+def test_pool_refuses_conflicting_scores_and_unknown_files(pool_scores, tmp_path):
+    a = _write(tmp_path / "a.json", _results("runs/x", 0, 10.0, 20.0))
+    b = _write(tmp_path / "b.json", [{"data": "runs/x", "bc_seed": 0, "score": 21.0}])
+    with pytest.raises(DatasetError, match="another file has"):
+        pool_scores.pool([a, b])
+    with pytest.raises(DatasetError, match="neither"):
+        pool_scores.pool([_write(tmp_path / "c.json", {"rows": []})])
+    (tmp_path / "d.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="not a readable"):
+        pool_scores.pool([tmp_path / "d.json"])
+
+
+def test_bootstrap_interval_brackets_the_difference(pool_scores):
+    rng = np.random.default_rng(1)
+    dtwil = [(f"run{r}", s, float(v)) for r in range(3) for s, v in
+             enumerate(rng.normal(5.0, 1.0, size=3))]
+    projected = list(rng.normal(0.0, 1.0, size=6))
+    point, low, high = pool_scores.bootstrap_difference(dtwil, projected, n=2000)
+    assert low < point < high
+    assert point == pytest.approx(np.mean([v for *_, v in dtwil]) - np.mean(projected))
+    assert low > 0  # a 5-sigma gap is outside the noise
+    same = pool_scores.bootstrap_difference([("r", 0, 1.0), ("r", 1, 1.0)], [1.0, 1.0], n=100)
+    assert same == (0.0, 0.0, 0.0)
