@@ -61,11 +61,17 @@ def _rows(path: Path) -> list[dict]:
     return rows
 
 
-def pool(paths: list[Path]) -> dict[str, list[tuple[str, int, float]]]:
-    """Column -> ``(data, bc_seed, score)`` entries, each (data, BC seed) once."""
+def pool(paths: list[Path], projected_only: list[Path] = ()) -> dict[str, list[tuple[str, int,
+                                                                               float]]]:
+    """Column -> ``(data, bc_seed, score)`` entries, each (data, BC seed) once; of the files
+    in ``projected_only`` only the projected-BC scores are taken (e.g. a shorter budget's run
+    whose projected BC is the same)."""
     seen: dict[tuple[str, str, int], float] = {}
-    for path in paths:
+    tagged = [(p, False) for p in paths] + [(p, True) for p in projected_only]
+    for path, only_projected in tagged:
         for r in _rows(path):
+            if only_projected and r["column"] != "projected BC":
+                continue
             key = (r["column"], r["data"], int(r["bc_seed"]))
             if key in seen and abs(seen[key] - r["score"]) > 1e-6 * max(1.0, abs(r["score"])):
                 raise DatasetError(f"{path}: {key[0]} of {key[1]} at BC seed {key[2]} is "
@@ -100,8 +106,10 @@ def bootstrap_difference(dtwil: list[tuple[str, int, float]], projected: list[fl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("files", nargs="+", type=Path)
+    parser.add_argument("--projected-from", nargs="+", type=Path, default=[],
+                        help="files to take only the projected-BC scores from")
     args = parser.parse_args()
-    pooled = pool(args.files)
+    pooled = pool(args.files, args.projected_from)
     for column, entries in pooled.items():
         scores = np.array([s for _, _, s in entries])
         fmt = "{:.2f}" if np.all(np.abs(scores) <= 1.0) else "{:.0f}"

@@ -65,3 +65,10 @@ def test_bootstrap_interval_brackets_the_difference(pool_scores):
     assert low > 0  # a 5-sigma gap is outside the noise
     same = pool_scores.bootstrap_difference([("r", 0, 1.0), ("r", 1, 1.0)], [1.0, 1.0], n=100)
     assert same == (0.0, 0.0, 0.0)
+
+
+def test_projected_from_takes_only_the_projected_column(pool_scores, tmp_path):
+    short = _write(tmp_path / "short.json", _results("runs/x", 0, 10.0, 5.0))
+    longer = _write(tmp_path / "long.json", [{"data": "runs/x_30k", "bc_seed": 0, "score": 9.0}])
+    pooled = pool_scores.pool([longer], projected_only=[short])
+    assert pooled == {"DTWIL+BC": [("runs/x_30k", 0, 9.0)], "projected BC": [("expert", 0, 10.0)]}
