@@ -3,7 +3,7 @@
 The DTWIL table's main rows are means over DTWIL seeds times BC seeds, gathered from the
 outputs of ``scripts/dtwil_results.py`` (one BC per run, at the run's seed, on both the
 expert demos and the run's surrogates) and ``scripts/bc_seeds.py`` (more BC seeds). This
-prints, per column, every score, their mean ± std (population std, ``ddof=0``) and count:
+prints, per column, every score (``--metric d_dtw``: every d_DTW), their mean ± std (population std, ``ddof=0``) and count:
 
     python scripts/pool_scores.py docs/results/dtwil_hm7_beta2_posw_30k_s1.json \\
         docs/results/dtwil_hm7_s1_beta2_posw_30k_bc_seeds.json ...
@@ -47,25 +47,26 @@ def _rows(path: Path) -> list[dict]:
             rows.append({"column": "projected BC" if expert else "DTWIL+BC",
                          "data": "expert" if expert else _run_name(r["data"]),
                          "bc_seed": r["bc_seed"],
-                         "score": r["score"]})
+                         "score": r["score"], "d_dtw": r.get("d_dtw")})
     elif isinstance(content, dict) and "runs" in content:  # scripts/dtwil_results.py
         for run in content["runs"]:
             rows.append({"column": "projected BC", "data": "expert", "bc_seed": run["seed"],
-                         "score": run["projected_bc_score"]})
+                         "score": run["projected_bc_score"],
+                         "d_dtw": run.get("projected_bc_d_dtw")})
             rows.append({"column": "DTWIL+BC", "data": _run_name(run["run"]),
                          "bc_seed": run["seed"],
-                         "score": run["dtwil_bc_score"]})
+                         "score": run["dtwil_bc_score"], "d_dtw": run.get("dtwil_bc_d_dtw")})
     else:
         raise DatasetError(f"{path}: neither a bc_seeds.py list nor a dtwil_results.py "
                            f"object with 'runs'")
     return rows
 
 
-def pool(paths: list[Path], projected_only: list[Path] = ()) -> dict[str, list[tuple[str, int,
-                                                                               float]]]:
+def pool(paths: list[Path], projected_only: list[Path] = (),
+         metric: str = "score") -> dict[str, list[tuple[str, int, float]]]:
     """Column -> ``(data, bc_seed, score)`` entries, each (data, BC seed) once; of the files
     in ``projected_only`` only the projected-BC scores are taken (e.g. a shorter budget's run
-    whose projected BC is the same)."""
+    whose projected BC is the same). ``metric``: ``"score"`` or ``"d_dtw"``."""
     seen: dict[tuple[str, str, int], float] = {}
     tagged = [(p, False) for p in paths] + [(p, True) for p in projected_only]
     for path, only_projected in tagged:
@@ -73,10 +74,14 @@ def pool(paths: list[Path], projected_only: list[Path] = ()) -> dict[str, list[t
             if only_projected and r["column"] != "projected BC":
                 continue
             key = (r["column"], r["data"], int(r["bc_seed"]))
-            if key in seen and abs(seen[key] - r["score"]) > 1e-6 * max(1.0, abs(r["score"])):
-                raise DatasetError(f"{path}: {key[0]} of {key[1]} at BC seed {key[2]} is "
-                                   f"{r['score']}, another file has {seen[key]}")
-            seen[key] = float(r["score"])
+            value = r[metric]
+            if value is None:
+                raise DatasetError(f"{path}: no {metric} for {key[0]} of {key[1]} at BC seed "
+                                   f"{key[2]}")
+            if key in seen and abs(seen[key] - value) > 1e-6 * max(1.0, abs(value)):
+                raise DatasetError(f"{path}: {metric} of {key[0]} of {key[1]} at BC seed "
+                                   f"{key[2]} is {value}, another file has {seen[key]}")
+            seen[key] = float(value)
     out: dict[str, list[tuple[str, int, float]]] = {}
     for (column, data, seed), score in sorted(seen.items()):
         out.setdefault(column, []).append((data, seed, score))
@@ -108,8 +113,9 @@ def main() -> None:
     parser.add_argument("files", nargs="+", type=Path)
     parser.add_argument("--projected-from", nargs="+", type=Path, default=[],
                         help="files to take only the projected-BC scores from")
+    parser.add_argument("--metric", default="score", choices=["score", "d_dtw"])
     args = parser.parse_args()
-    pooled = pool(args.files, args.projected_from)
+    pooled = pool(args.files, args.projected_from, args.metric)
     for column, entries in pooled.items():
         scores = np.array([s for _, _, s in entries])
         fmt = "{:.2f}" if np.all(np.abs(scores) <= 1.0) else "{:.0f}"

@@ -40,6 +40,8 @@ def test_pool_counts_each_policy_once_and_names_runs_alike(pool_scores, tmp_path
     pooled = pool_scores.pool([a, b])
     assert pooled["DTWIL+BC"] == [("runs/x", 0, 20.0), ("runs/x", 1, 30.0)]
     assert pooled["projected BC"] == [("expert", 0, 10.0), ("expert", 1, 14.0)]
+    with pytest.raises(DatasetError, match="no d_dtw"):  # these rows carry none
+        pool_scores.pool([a, b], metric="d_dtw")
 
 
 def test_pool_refuses_conflicting_scores_and_unknown_files(pool_scores, tmp_path):
