@@ -3,7 +3,8 @@
 The DTWIL table's main rows are means over DTWIL seeds times BC seeds, gathered from the
 outputs of ``scripts/dtwil_results.py`` (one BC per run, at the run's seed, on both the
 expert demos and the run's surrogates) and ``scripts/bc_seeds.py`` (more BC seeds). This
-prints, per column, every score (``--metric d_dtw``: every d_DTW), their mean ± std (population std, ``ddof=0``) and count:
+prints, per column, every score (``--metric d_dtw``: every d_DTW), their mean ± std
+(population std, ``ddof=0``) and count:
 
     python scripts/pool_scores.py docs/results/dtwil_hm7_beta2_posw_30k_s1.json \\
         docs/results/dtwil_hm7_s1_beta2_posw_30k_bc_seeds.json ...
