@@ -51,7 +51,9 @@ def main() -> None:
     for data in args.data:
         sc = np.array([r["score"] for r in rows if r["data"] == data])
         dd = np.array([r["d_dtw"] for r in rows if r["data"] == data])
-        print(f"| {data} | {sc.mean():.0f} ± {sc.std():.0f} | {dd.mean():.0f} ± {dd.std():.0f} |")
+        d = 2 if np.all(np.abs(sc) <= 1.0) else 0  # success rates (Maze2d) keep two decimals
+        print(f"| {data} | {sc.mean():.{d}f} ± {sc.std():.{d}f} | {dd.mean():.0f} ± "
+              f"{dd.std():.0f} |")
     if args.out:
         with atomic_path(Path(args.out)) as tmp:
             Path(tmp).write_text(json.dumps(rows, indent=1))
