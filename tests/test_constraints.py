@@ -137,6 +137,26 @@ def test_projection_properties(w, y, z, bound, family):
     assert np.linalg.norm(py - y) <= np.linalg.norm(other - y) + 1e-9
 
 
+def test_ball_box_projection_at_the_rounding_edge_of_a_saturated_group():
+    """Found by hypothesis: group bound 3 * (1 - eps) and every entry far outside the unit box,
+    so every entry saturates exactly at the last breakpoint (no unsaturated mass left). Both
+    fast paths (numba on numpy, vectorised on torch) must return the box corner, as the
+    reference does, instead of dividing by zero (numba) or collapsing to 0 (torch)."""
+    import torch
+
+    from acgym.constraints.qp import project_qp
+
+    c = L2Groups(6, ((0, 1, 2), (3, 4, 5)), (29.999999999999996, 2.9999999999999996))
+    y = np.full((1, 6), 5.25)
+    ref = project_qp(c, None, y)
+    fast = c.project(None, y)
+    fast_torch = c.project(None, torch.as_tensor(y)).numpy()
+    np.testing.assert_allclose(fast, ref, atol=1e-6)
+    np.testing.assert_allclose(fast_torch, fast, atol=1e-12)
+    np.testing.assert_allclose(fast, np.ones((1, 6)), atol=1e-12)
+    assert c.violation(None, fast) <= 1e-9
+
+
 def test_polyhedral_user_constraint_uses_qp():
     c = Polyhedral(2, G=[[1.0, 1.0]], h=[0.5])
     x = c.project(None, np.array([2.0, 2.0]))

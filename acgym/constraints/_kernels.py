@@ -100,6 +100,10 @@ def ball_box_rows(y, cols, sq_bound, out):
                     K += 1.0
                 else:
                     S += a[i] * a[i]
-            t = min(np.sqrt(max((sq_bound - K) / S, 0.0)), 1.0)
+            # at or above the last feasible breakpoint lo; S = 0 (every nonzero entry saturated
+            # at lo) happens only at the rounding edge f(lo) = sq_bound, where lo is the answer
+            t = lo
+            if S > 0.0:
+                t = min(max(np.sqrt(max((sq_bound - K) / S, 0.0)), lo), 1.0)
         for j in range(k):
             out[r, cols[j]] = min(max(t * y[r, cols[j]], -1.0), 1.0)

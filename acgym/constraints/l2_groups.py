@@ -35,6 +35,9 @@ def project_ball_box(y, sq_bound: float):
     S = B.where(saturated, B.as_like(0.0, a), sq).sum(-1)
     safe_S = B.where(S > 0, S, one)
     t = B.sqrt(B.maximum((sq_bound - K) / safe_S, 0.0))
+    # t lies at or above the last feasible breakpoint lo; when every nonzero entry saturates
+    # there (S = 0, possible only at the rounding edge f(lo) = sq_bound) lo itself is the answer
+    t = B.where((S > 0) & (t > lo), t, lo)
     t = B.where(need, B.clip(t, 0.0, 1.0), one)
     return B.clip(t[:, None] * y, -1.0, 1.0)
 
