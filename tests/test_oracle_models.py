@@ -1,8 +1,5 @@
 """The simulator-as-model classes of ``scripts/oracle_alignment.py`` reproduce the real env."""
 
-import importlib.util
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -10,15 +7,10 @@ import torch
 
 import acgym  # noqa: F401
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "oracle_alignment.py"
-
 
 @pytest.fixture(scope="module")
-def oracle():
-    spec = importlib.util.spec_from_file_location("oracle_alignment", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def oracle(load_script):
+    return load_script("oracle_alignment")
 
 
 def _compare(env, model, steps=20, seed=0):

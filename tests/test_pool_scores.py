@@ -1,23 +1,16 @@
 """``scripts/pool_scores.py``: pooling the DTWIL table's columns from result JSONs."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from acgym.errors import DatasetError
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "pool_scores.py"
-
 
 @pytest.fixture(scope="module")
-def pool_scores():
-    spec = importlib.util.spec_from_file_location("pool_scores", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def pool_scores(load_script):
+    return load_script("pool_scores")
 
 
 def _write(path, content):
