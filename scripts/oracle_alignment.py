@@ -133,6 +133,18 @@ def policy_rollout_candidates(policy, model, constraint, horizon: int):
     return candidates
 
 
+def fit_fall_risk(run_dir: str, experts: str, within: int):
+    """``FallRiskModel.probability`` fitted on a DTWIL run's rollouts plus the expert demos."""
+    from surrogate.dtwil import load_rollouts
+    from surrogate.models.fall_risk import FallRiskModel
+
+    trajs = list(datasets.load(experts).trajectories) + load_rollouts(run_dir)
+    risk = FallRiskModel(trajs[0].obs.shape[1], within=within)
+    report = risk.fit(trajs)
+    print(json.dumps({"fall_risk": vars(report), "trajectories": len(trajs)}))
+    return risk.probability
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="H+B")
@@ -188,6 +200,12 @@ def main() -> None:
                         "planner up, or does the objective prefer plans that fall?")
     parser.add_argument("--candidate-bc-batches", type=int, default=3000)
     parser.add_argument("--candidate-bc-seed", type=int, default=0)
+    parser.add_argument("--fall-risk-from", default=None,
+                        help="a DTWIL run folder: fit the learned fall risk "
+                        "(surrogate.models.fall_risk) on its rollouts plus the expert demos and "
+                        "add it to the objective (PlannerConfig.fall_risk_weight)")
+    parser.add_argument("--fall-risk-weight", type=float, default=10.0)
+    parser.add_argument("--fall-risk-within", type=int, default=60)
     parser.add_argument("--policy", default=None,
                         help="with --expert-policy: this SB3 zip instead of the shipped one")
     args = parser.parse_args()
@@ -219,6 +237,8 @@ def main() -> None:
                             keep_elites=args.keep_elites, warm_start=args.warm_start,
                             cap_std=not args.no_cap_std, terminal_weight=args.terminal_weight,
                             expert_candidate=args.expert_candidate,
+                            fall_risk_weight=args.fall_risk_weight if args.fall_risk_from else 0.0,
+                            fall_risk_within=args.fall_risk_within,
                             progression=args.progression or (
                                 "async" if args.objective == "dtw" else "sync"),
                             state_indices=None if args.state_indices is None else tuple(
@@ -233,10 +253,13 @@ def main() -> None:
                 _bc_policy(env, list(datasets.load(args.candidate_bc).trajectories),
                            args.candidate_bc_seed, args.candidate_bc_batches),
                 model, constraint, args.horizon)
+        fall_risk = None
+        if args.fall_risk_from:
+            fall_risk = fit_fall_risk(args.fall_risk_from, source, args.fall_risk_within)
         controller = AlignmentController(model, constraint, expert.obs, expert.acts, cfg,
                                          seed=args.seed,
                                          termination_fn=termination_fn(spec.base_id),
-                                         candidate_fn=candidate_fn)
+                                         candidate_fn=candidate_fn, fall_risk=fall_risk)
         act = controller.act
     start, ret, end, steps = time.time(), 0.0, "steps", 0
     scale = MinMaxNormalizer.fit(expert.obs).scale  # the planner's own normalisation

@@ -29,7 +29,7 @@ from acgym.dtw import dtw, metric_normalizer
 from acgym.errors import ACILError
 from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
-from surrogate.models import ProbabilisticEnsemble
+from surrogate.models import FallRiskModel, ProbabilisticEnsemble
 from surrogate.planning.alignment import AlignmentController, PlannerConfig
 from surrogate.planning.termination import termination_fn
 
@@ -203,6 +203,19 @@ def _trajs_from_arrays(path: Path) -> dict[int, Trajectory]:
     return out
 
 
+def load_rollouts(run_dir) -> list[Trajectory]:
+    """Every alignment episode of a DTWIL checkpoint folder (``OUT`` or ``OUT/dtwil``), in
+    the order they ran."""
+    run = Path(run_dir)
+    path = run / "rollouts.npz"
+    if not path.exists():
+        path = run / "dtwil" / "rollouts.npz"
+    if not path.exists():
+        raise ACILError(f"{run_dir} holds no DTWIL rollouts (no rollouts.npz in it or in its "
+                        "dtwil/ folder)")
+    return list(_trajs_from_arrays(path).values())
+
+
 # ---------------------------------------------------------------------- the algorithm
 @dataclass
 class DTWILResult:
@@ -357,9 +370,10 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
                            lr=config.model.lr, patience=config.model.patience,
                            seed=config.seed * 1_000_003 + it)
         t_fit = time.time() - t0
+        fall_risk = _fit_fall_risk(config, data, model.device, seed=config.seed * 1_000_003 + it)
         controller = AlignmentController(model, constraint, expert.obs, expert.acts,
                                          config.planner, seed=config.seed * 1_000_003 + it,
-                                         termination_fn=terminal)
+                                         termination_fn=terminal, fall_risk=fall_risk)
         cap = min(math.ceil(config.episode_cap * len(expert.acts)),
                   config.budget - run.env_steps)
         traj, summary = align_episode(env, controller, expert, cap,
@@ -395,6 +409,18 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
         writer.close()
     env.close()
     return DTWILResult(surrogates, list(run.best_dtw), run, config)
+
+
+def _fit_fall_risk(config: DTWILConfig, data: list[Trajectory], device, seed: int):
+    """``FallRiskModel.probability`` fitted on the expert demos and every rollout so far, or
+    None when the planner does not use it or no episode has terminated yet (nothing to learn
+    a fall from). Refitted from scratch each iteration, so a resumed run is unchanged."""
+    if config.planner.fall_risk_weight <= 0 or not any(t.terminal for t in data):
+        return None
+    risk = FallRiskModel(len(data[0].obs[0]), within=config.planner.fall_risk_within,
+                         device=device, seed=seed)
+    risk.fit(data, seed=seed)
+    return risk.probability
 
 
 def _checkpoint(out: Path, config, run: RunState, model, rollouts, surrogates) -> None:

@@ -100,6 +100,14 @@ class PlannerConfig:
     segment's last expert state (a terminal cost, as stabilising MPC uses): it makes plans end
     back on the expert's track instead of drifting off it beyond the horizon; 0 (default, the
     paper's objective) disables it."""
+    fall_risk_weight: float = 0.0
+    """Cost per unit of learned fall risk summed over the predicted states ``s_1..s_H``
+    (``surrogate.models.fall_risk.FallRiskModel``, ``p(terminated within fall_risk_within
+    steps | s)``, fitted on the run's own rollouts): a soft termination penalty that sees past
+    the horizon. 0 (default, the paper's objective) disables it; only envs that terminate
+    (Hopper) are affected."""
+    fall_risk_within: int = 60
+    """``K`` of the fall risk: how many steps ahead of a state a termination counts."""
     full_segment: bool = True
     """Score the ``H + 1`` candidate states ``s_0..s_H`` against the ``H + 1`` expert states
     ``s_e[t_pg..t_pg+H]`` (inclusive, so a candidate that follows the expert exactly costs 0 and
@@ -126,7 +134,7 @@ class AlignmentObjective:
 
     def __init__(self, model: ProbabilisticEnsemble, constraint: Constraint,
                  config: PlannerConfig, generator: torch.Generator | None = None,
-                 normalizer=None, termination_fn=None):
+                 normalizer=None, termination_fn=None, fall_risk=None):
         if config.population % model.ensemble_size:
             raise ACILError(f"population ({config.population}) must be a multiple of the "
                             f"ensemble size ({model.ensemble_size}) for TS-inf propagation")
@@ -143,6 +151,9 @@ class AlignmentObjective:
         if config.termination_penalty < 0:
             raise ACILError(f"termination_penalty must be >= 0, got {config.termination_penalty}")
         self._termination_fn = termination_fn if config.termination_penalty > 0 else None
+        if config.fall_risk_weight < 0:
+            raise ACILError(f"fall_risk_weight must be >= 0, got {config.fall_risk_weight}")
+        self.fall_risk = fall_risk if config.fall_risk_weight > 0 else None
         #: True when the CEM bounds already are the feasible set (box constraints): the samples
         #: need no rejection step
         self.samples_are_feasible = False
@@ -218,6 +229,9 @@ class AlignmentObjective:
             costs, advance = batched_dtw(z, self.segment, return_progression=True, first=1)
         if self._termination_fn is not None:
             costs = costs + self.termination_costs(states).to(costs.dtype)
+        if self.fall_risk is not None:
+            risk = self.fall_risk(states[:, 1:]).sum(1)
+            costs = costs + self.config.fall_risk_weight * risk.to(costs.dtype)
         if self.config.terminal_weight > 0:
             gap = (z[:, -1] - self.segment[-1]).norm(dim=-1)
             costs = costs + self.config.terminal_weight * gap.to(costs.dtype)
@@ -253,11 +267,14 @@ class AlignmentController:
             sequences that join CEM's first iteration at every real step (a policy-guided
             planner's proposals, e.g. a policy rolled out through the model; made feasible
             along the rollout like every sample). None (default) is the paper's sampler.
+        fall_risk: optional ``fall_risk(states (..., obs_dim)) -> (...)`` probabilities of a
+            termination soon after each state (``FallRiskModel.probability``), used only with
+            ``config.fall_risk_weight > 0``.
     """
 
     def __init__(self, model: ProbabilisticEnsemble, constraint: Constraint,
                  expert_obs: np.ndarray, expert_actions: np.ndarray, config: PlannerConfig,
-                 seed: int = 0, termination_fn=None, candidate_fn=None):
+                 seed: int = 0, termination_fn=None, candidate_fn=None, fall_risk=None):
         dev = model.device
         self.config, self.constraint = config, constraint
         self.generator = torch.Generator(device=dev).manual_seed(seed)
@@ -282,7 +299,7 @@ class AlignmentController:
             raise ACILError(f"action_choice must be 'best' or 'mean', got "
                             f"{config.action_choice!r}")
         self.objective = AlignmentObjective(model, constraint, config, self.generator,
-                                            normalizer, termination_fn)
+                                            normalizer, termination_fn, fall_risk)
         lower, upper = -1.0, 1.0
         if isinstance(constraint, Box):
             # the feasible set is the sampling box itself: sample inside it, no rejection
