@@ -115,6 +115,9 @@ PROFILES: dict[str, dict] = {
 #: a termination penalty of 10 for plans predicted to fall, smooth (beta 2) CEM samples, and the
 #: DTW counting torso height and angle three times and each joint angle twice (the hopper falls
 #: when its pose drifts; velocities alone do not show that in time).
+#: Since the ninth session also the learned fall risk (weight 10, 60 steps ahead,
+#: ``surrogate.models.fall_risk``): with it the alignment episodes keep the hopper up for the
+#: whole 1000 steps and the surrogates return about twice as much on H+B and H+M.
 HOPPER_POSITION_WEIGHTED: tuple[int, ...] = (0, 0, 0, 1, 1, 1, 2, 2, 3, 3, 4, 4, 5, 6, 7, 8, 9, 10)
 TASK_PLANNER_DEFAULTS: dict[str, dict] = {
     "ACIL/Maze2d-v0": {"horizon": 50},
@@ -123,6 +126,8 @@ TASK_PLANNER_DEFAULTS: dict[str, dict] = {
         "termination_penalty": 10.0,
         "noise_beta": 2.0,
         "state_indices": list(HOPPER_POSITION_WEIGHTED),
+        "fall_risk_weight": 10.0,
+        "fall_risk_within": 60,
     },
 }
 

@@ -216,6 +216,7 @@ def test_task_planner_defaults_sit_between_the_profile_and_the_overrides():
     hopper = make_config("H+M", "medium").planner  # Hopper: the best H+B/H+M runs' setting
     assert (hopper.horizon, hopper.termination_penalty, hopper.noise_beta) == (30, 10.0, 2.0)
     assert hopper.state_indices == HOPPER_POSITION_WEIGHTED
+    assert (hopper.fall_risk_weight, hopper.fall_risk_within) == (10.0, 60)  # ninth session
     assert hopper.population == 200  # compute settings stay the profile's
     assert make_config("H+B", "medium", planner={"noise_beta": 0.0}).planner.noise_beta == 0.0
     with pytest.raises(ACILError):

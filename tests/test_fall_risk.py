@@ -82,9 +82,10 @@ def test_the_planner_adds_the_weighted_risk_of_every_predicted_state():
 
 
 def test_dtwil_fits_the_risk_only_when_asked_and_once_something_has_fallen():
-    off = make_config("ACIL/Hopper-HB-v0", "quick")
+    off = make_config("ACIL/Hopper-HB-v0", "quick", planner={"fall_risk_weight": 0.0})
     on = make_config("ACIL/Hopper-HB-v0", "quick", planner={"fall_risk_weight": 5.0,
                                                             "fall_risk_within": 3})
+    assert make_config("ACIL/Hopper-HB-v0", "quick").planner.fall_risk_weight == 10.0
     fell = [_episode(30, False), _episode(12, True, start=5.0)]
     assert _fit_fall_risk(off, fell, torch.device("cpu"), seed=0) is None
     assert _fit_fall_risk(on, [_episode(30, False)], torch.device("cpu"), seed=0) is None
