@@ -25,14 +25,14 @@ from acgym.errors import DatasetError
 from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
 from baselines.runner import EXPERT_DATASETS
-from surrogate.dtwil import _trajs_from_arrays
+from surrogate.dtwil import load_rollouts
 from surrogate.report import add_bc_arguments, bc_summary
 
 
 def top_rollouts(run: Path, k: int, n_experts: int) -> list:
     """The ``k`` lowest-DTW rollouts of each of the ``n_experts`` expert trajectories."""
     rows = list(csv.DictReader(open(run / "dtwil" / "episodes.csv")))
-    rollouts = list(_trajs_from_arrays(run / "dtwil" / "rollouts.npz").values())
+    rollouts = load_rollouts(run)
     if len(rows) != len(rollouts):
         raise DatasetError(f"{run}: {len(rows)} episodes in episodes.csv but {len(rollouts)} "
                            f"rollouts in rollouts.npz; is the run folder complete?")
