@@ -63,16 +63,21 @@ def _rows(path: Path) -> list[dict]:
     return rows
 
 
-def pool(paths: list[Path], projected_only: list[Path] = (),
-         metric: str = "score") -> dict[str, list[tuple[str, int, float]]]:
+def pool(paths: list[Path], projected_only: list[Path] = (), metric: str = "score",
+         dtwil_bc_seeds: list[int] | None = None) -> dict[str, list[tuple[str, int, float]]]:
     """Column -> ``(data, bc_seed, score)`` entries, each (data, BC seed) once; of the files
     in ``projected_only`` only the projected-BC scores are taken (e.g. a shorter budget's run
-    whose projected BC is the same). ``metric``: ``"score"`` or ``"d_dtw"``."""
+    whose projected BC is the same). ``metric``: ``"score"`` or ``"d_dtw"``.
+    ``dtwil_bc_seeds``: keep only these BC seeds in the DTWIL+BC column (e.g. the table's
+    protocol, BC seeds 0-2 per run, from files that also hold others); projected BC keeps all."""
     seen: dict[tuple[str, str, int], float] = {}
     tagged = [(p, False) for p in paths] + [(p, True) for p in projected_only]
     for path, only_projected in tagged:
         for r in _rows(path):
             if only_projected and r["column"] != "projected BC":
+                continue
+            if (dtwil_bc_seeds is not None and r["column"] == "DTWIL+BC"
+                    and int(r["bc_seed"]) not in dtwil_bc_seeds):
                 continue
             key = (r["column"], r["data"], int(r["bc_seed"]))
             value = r[metric]
@@ -115,8 +120,10 @@ def main() -> None:
     parser.add_argument("--projected-from", nargs="+", type=Path, default=[],
                         help="files to take only the projected-BC scores from")
     parser.add_argument("--metric", default="score", choices=["score", "d_dtw"])
+    parser.add_argument("--dtwil-bc-seeds", nargs="+", type=int, default=None,
+                        help="keep only these BC seeds in the DTWIL+BC column (default: all)")
     args = parser.parse_args()
-    pooled = pool(args.files, args.projected_from, args.metric)
+    pooled = pool(args.files, args.projected_from, args.metric, args.dtwil_bc_seeds)
     for column, entries in pooled.items():
         scores = np.array([s for _, _, s in entries])
         fmt = "{:.2f}" if np.all(np.abs(scores) <= 1.0) else "{:.0f}"

@@ -67,3 +67,13 @@ def test_projected_from_takes_only_the_projected_column(pool_scores, tmp_path):
     longer = _write(tmp_path / "long.json", [{"data": "runs/x_30k", "bc_seed": 0, "score": 9.0}])
     pooled = pool_scores.pool([longer], projected_only=[short])
     assert pooled == {"DTWIL+BC": [("runs/x_30k", 0, 9.0)], "projected BC": [("expert", 0, 10.0)]}
+
+
+def test_dtwil_bc_seeds_filters_only_the_dtwil_column(pool_scores, tmp_path):
+    a = _write(tmp_path / "a.json", _results("runs/x", 3, 10.0, 20.0))
+    b = _write(tmp_path / "b.json", [
+        {"data": "runs/x/surrogate.hdf5", "bc_seed": 0, "score": 30.0},
+        {"data": "acil/hopper-expert-v0", "bc_seed": 0, "score": 12.0}])
+    pooled = pool_scores.pool([a, b], dtwil_bc_seeds=[0, 1, 2])
+    assert pooled["DTWIL+BC"] == [("runs/x", 0, 30.0)]
+    assert pooled["projected BC"] == [("expert", 0, 12.0), ("expert", 3, 10.0)]
