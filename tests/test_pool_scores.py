@@ -77,3 +77,32 @@ def test_dtwil_bc_seeds_filters_only_the_dtwil_column(pool_scores, tmp_path):
     pooled = pool_scores.pool([a, b], dtwil_bc_seeds=[0, 1, 2])
     assert pooled["DTWIL+BC"] == [("runs/x", 0, 30.0)]
     assert pooled["projected BC"] == [("expert", 0, 12.0), ("expert", 3, 10.0)]
+
+
+@pytest.fixture(scope="module")
+def dtwil_table(load_script):
+    return load_script("dtwil_table")
+
+
+def test_dtwil_table_row_pools_scores_surrogates_and_d_dtw(dtwil_table, tmp_path):
+    def run(name, seed, projected, dtwil, surrogate):
+        return {"run": name, "seed": seed, "surrogate_score": surrogate,
+                "projected_bc_score": projected, "projected_bc_d_dtw": 10.0 + seed,
+                "dtwil_bc_score": dtwil, "dtwil_bc_d_dtw": 5.0 + seed}
+    _write(tmp_path / "a.json", {"expert_score": 3000.0, "runs": [
+        run("runs/x", 0, 100.0, 300.0, 900.0), run("runs/y", 1, 120.0, 500.0, 1100.0)]})
+    _write(tmp_path / "b.json", [
+        {"data": "runs/x/surrogate.hdf5", "bc_seed": 5, "score": 0.0, "d_dtw": 1.0}])
+    row = dtwil_table.table_row({"label": "H+B", "files": ["a.json", "b.json"],
+                                 "dtwil_bc_seeds": [0, 1, 2]}, root=tmp_path)
+    assert row["expert"] == "3000"
+    assert row["projected score"] == "110 ± 10"
+    assert row["dtwil score"] == "400 ± 100"  # BC seed 5 is left out
+    assert row["surrogate"] == "1000 ± 100"
+    assert row["difference score"].startswith("+290 [")
+    assert row["dtwil d_dtw"] == "6 ± 0" and row["difference d_dtw"].startswith("-5 [")
+    assert row["policies"] == "2 runs, 2 policies"
+    _write(tmp_path / "c.json", {"expert_score": 1.0, "runs": [run("runs/z", 0, 1.0, 1.0, 1.0)]})
+    with pytest.raises(DatasetError, match="disagree on the expert score"):
+        dtwil_table.table_row({"label": "H+B", "files": ["a.json", "c.json"]}, root=tmp_path)
+    assert "| H+B | 3000 |" in dtwil_table.markdown([row])

@@ -1,0 +1,115 @@
+"""Print the DTWIL results table (markdown) from the committed result JSONs.
+
+One row per task, from a spec that names, per task, the result files to pool (outputs of
+``scripts/dtwil_results.py`` and ``scripts/bc_seeds.py``) exactly as ``scripts/pool_scores.py``
+takes them::
+
+    python scripts/dtwil_table.py docs/results/dtwil_table.json
+
+The spec is a JSON object ``{"tasks": [{"label": "H+B", "setting": "...", "files": [...],
+"projected_from": [...], "dtwil_bc_seeds": [0, 1, 2]}, ...]}``; paths are relative to the
+repository root. Per row: the demos' return (``expert_score`` of the ``dtwil_results.py``
+files), projected BC and DTWIL+BC as mean ± std over their policies, the difference of the
+means with its 95 % bootstrap interval (``pool_scores.bootstrap_difference``), the surrogate
+data's score as mean ± std over DTWIL runs, and the same for ``d_DTW``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import pool_scores  # noqa: E402  (a sibling script, not a package)
+
+from acgym.errors import DatasetError  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _fmt(value: float, small: bool, signed: bool = False) -> str:
+    sign = "+" if signed else ""
+    return f"{value:{sign}.2f}" if small else f"{value:{sign}.0f}"
+
+
+def _mean_std(values: list[float], small: bool) -> str:
+    v = np.asarray(values, dtype=float)
+    return f"{_fmt(v.mean(), small)} ± {_fmt(v.std(), small)}"
+
+
+def _runs_info(paths: list[Path]) -> tuple[float, dict[str, float]]:
+    """The demos' score and the surrogate score per DTWIL run, from ``dtwil_results.py`` files."""
+    expert, surrogate = [], {}
+    for path in paths:
+        content = json.loads(path.read_text())
+        if isinstance(content, dict) and "runs" in content:
+            expert.append(float(content["expert_score"]))
+            for run in content["runs"]:
+                surrogate[pool_scores._run_name(run["run"])] = float(run["surrogate_score"])
+    if not expert:
+        raise DatasetError(f"none of {[str(p) for p in paths]} is a dtwil_results.py file, "
+                           f"so the row has no expert or surrogate score")
+    if max(expert) - min(expert) > 1e-6 * max(1.0, abs(max(expert))):
+        raise DatasetError(f"the files disagree on the expert score: {sorted(set(expert))}")
+    return expert[0], surrogate
+
+
+def table_row(task: dict, root: Path = REPO) -> dict[str, str]:
+    """One task's cells, from its spec entry (paths relative to ``root``)."""
+    files = [root / f for f in task["files"]]
+    projected_only = [root / f for f in task.get("projected_from", [])]
+    seeds = task.get("dtwil_bc_seeds")
+    expert, surrogate = _runs_info(files)
+    small = abs(expert) <= 1.0
+    cells = {"task": task["label"], "expert": _fmt(expert, small)}
+    for metric in ("score", "d_dtw"):
+        pooled = pool_scores.pool(files, projected_only, metric, seeds)
+        dtwil, projected = pooled["DTWIL+BC"], [s for _, _, s in pooled["projected BC"]]
+        point, low, high = pool_scores.bootstrap_difference(dtwil, projected)
+        tight = small and metric == "score"
+        cells[f"projected {metric}"] = _mean_std(projected, tight)
+        cells[f"dtwil {metric}"] = _mean_std([s for *_, s in dtwil], tight)
+        cells[f"difference {metric}"] = (f"{_fmt(point, tight, True)} [{_fmt(low, tight, True)}, "
+                                         f"{_fmt(high, tight, True)}]")
+        runs = {r for r, _, _ in dtwil}
+        cells["policies"] = f"{len(runs)} runs, {len(dtwil)} policies"
+        missing = runs - surrogate.keys()
+        if missing:
+            raise DatasetError(f"{task['label']}: no dtwil_results.py file for {sorted(missing)}")
+    cells["surrogate"] = _mean_std([surrogate[r] for r in sorted(runs)], small)
+    cells["setting"] = task.get("setting", "")
+    return cells
+
+
+COLUMNS = [("task", "task"), ("expert", "expert"), ("projected score", "projected BC"),
+           ("surrogate", "surrogate data"), ("dtwil score", "DTWIL+BC"),
+           ("difference score", "difference, 95 % interval"),
+           ("projected d_dtw", "d_DTW projected BC"), ("dtwil d_dtw", "d_DTW DTWIL+BC"),
+           ("difference d_dtw", "d_DTW difference"), ("policies", "DTWIL runs, policies"),
+           ("setting", "setting")]
+
+
+def markdown(rows: list[dict[str, str]]) -> str:
+    lines = ["| " + " | ".join(title for _, title in COLUMNS) + " |",
+             "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(row[key] for key, _ in COLUMNS) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("spec", type=Path)
+    args = parser.parse_args()
+    try:
+        spec = json.loads(args.spec.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise DatasetError(f"{args.spec}: not a readable table spec ({err})") from err
+    print(markdown([table_row(task) for task in spec["tasks"]]))
+
+
+if __name__ == "__main__":
+    main()
