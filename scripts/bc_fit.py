@@ -1,7 +1,7 @@
 """How closely BC fits its training actions, and one projected episode of the result.
 
-Separates "BC cannot fit the data" from "BC fits it and then drifts off it" (docs/results/dtwil.md,
-HC+B):
+Separates "BC cannot fit the data" from "BC fits it and then drifts off it"
+(docs/results/dtwil_history.md, HC+B):
 
     python scripts/bc_fit.py --task HC+B --data results/surrogates/hcb_medium_s0.hdf5 \
         --batches 10000   # likewise --batches 2000

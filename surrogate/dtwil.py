@@ -110,7 +110,8 @@ PROFILES: dict[str, dict] = {
 #: a 10-step (0.1 s) lookahead barely tells candidates apart. With the simulator as the model a
 #: horizon of 10 fails demo 0 and 30 reaches its goal; demo 1 takes 553 steps at horizon 30 and
 #: 477 at 50. With the learned ensemble (quick profile, 50K steps, seed 0) the surrogates reach
-#: the goal in 26 % / 63 % / 83 % of the demos at horizons 10 / 30 / 50 (``docs/results/dtwil.md``).
+#: the goal in 26 % / 63 % / 83 % of the demos at horizons 10 / 30 / 50
+#: (``docs/results/dtwil_history.md``).
 #: Hopper: the setting of the best H+B and H+M runs (fifth and sixth sessions): 30 steps ahead,
 #: a termination penalty of 10 for plans predicted to fall, smooth (beta 2) CEM samples, and the
 #: DTW counting torso height and angle three times and each joint angle twice (the hopper falls

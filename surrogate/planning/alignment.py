@@ -114,8 +114,8 @@ class PlannerConfig:
     both sequences have equal length before the progression drops the final expert state, as
     the paper's appendix describes). ``False`` scores them against only ``H`` expert states
     (the first four sessions' objective): then exact tracking is not the minimiser, the
-    cheapest plans lag the expert and the progression falls behind (see docs/results/dtwil.md,
-    "Fifth session: an off-by-one in the objective")."""
+    cheapest plans lag the expert and the progression falls behind (see
+    docs/results/dtwil_history.md, "Fifth session: an off-by-one in the objective")."""
     model_dtype: str = "float32"
     """Precision of the dynamics network inside the planner: ``"float32"`` or ``"bfloat16"``
     (several times faster on CPUs with AMX/AVX-512-BF16 and on GPUs; see
