@@ -1,6 +1,6 @@
 """One DTWIL MPC step at a PETS-like configuration, against a plain PyTorch version of it.
 
-    python benchmarks/mpc_step.py [--repeats 5] [--threads 1]
+    python benchmarks/mpc_step.py [--repeats 5] [--threads 1] [--breakdown] [--fall-risk]
 
 Configuration: HalfCheetah sizes (17-D state, 6-D action) under the HC+B box, population 400,
 horizon 30, 5 CEM iterations, 64 elites, an ensemble of 5 Gaussian MLPs with 4 x 200 SiLU
@@ -12,6 +12,10 @@ of ``nn.Linear`` applied to its share of the particles in a Python loop over mem
 diagonals of torch ops. Ours: :class:`surrogate.planning.alignment.AlignmentController`
 (all members in one ``bmm`` per layer, biases folded in, under ``inference_mode``; numba DTW
 with progression).
+
+``--fall-risk`` also times our step with the Hopper default's learned fall risk in the cost
+(``fall_risk_weight=10``: a 2 x 64 MLP of ``p(fall within 60 steps | s)`` on every predicted
+state, ``surrogate.models.FallRiskModel``) and prints its cost relative to our plain step.
 
 Prints the median time of each over interleaved rounds (a change of load hits all alike),
 the median per-round ratio, the model's FLOP count and the floor it implies at the
@@ -29,7 +33,7 @@ import torch
 from torch import nn
 
 from acgym.constraints import Box
-from surrogate.models import ProbabilisticEnsemble
+from surrogate.models import FallRiskModel, ProbabilisticEnsemble
 from surrogate.planning.alignment import AlignmentController, PlannerConfig
 
 OBS, ACT, HIDDEN, LAYERS, E = 17, 6, 200, 4, 5
@@ -167,6 +171,9 @@ def main() -> None:
     parser.add_argument("--breakdown", action="store_true",
                         help="also time, in the same rounds, the step's parts alone: the 150 "
                         "model calls, their 450 square 201 x 201 matmuls, and the 5 DTW calls")
+    parser.add_argument("--fall-risk", action="store_true",
+                        help="also time the step with the learned fall risk in the cost "
+                        "(fall_risk_weight=10, the Hopper default)")
     parser.add_argument("--gflops", type=float, default=None,
                         help="matmul throughput for the floor (GFLOP/s); default: measured in "
                         "this process on a 2048 x 2048 float32 matmul, interleaved with the "
@@ -203,6 +210,12 @@ def main() -> None:
     }
     if args.breakdown:
         fns.update(step_parts(ens, cfg))
+    if args.fall_risk:
+        cfg_fr = PlannerConfig(**{**cfg.__dict__, "fall_risk_weight": 10.0})
+        risk = FallRiskModel(OBS, within=60, seed=0)
+        ctl_fr = AlignmentController(ens, Box(ACT, bound), expert_obs, expert_act, cfg_fr,
+                                     seed=0, fall_risk=risk.probability)
+        fns["fall risk"] = lambda: ours(ctl_fr)
     times = interleaved_times(fns, args.repeats)
     t_ours, t_bf16, t_plain = (float(np.median(times[k])) for k in ("ours", "bf16", "plain"))
     flops = model_flops(cfg.population, cfg.horizon, cfg.cem_iterations)
@@ -223,6 +236,11 @@ def main() -> None:
     print(f"model FLOPs {flops / 1e9:.1f} GFLOP -> floor {floor * 1e3:.0f} ms at "
           f"{gflops:.0f} GFLOP/s; ACIL is x{t_ours / floor:.2f} the floor "
           f"(bfloat16 x{t_bf16 / floor:.2f})")
+    if args.fall_risk:
+        t_fr = float(np.median(times["fall risk"]))
+        extra = float(np.median(times["fall risk"] / times["ours"]))
+        print(f"ACIL step + fall risk {t_fr * 1e3:7.1f} ms   x{extra:.3f} the ACIL step "
+              "(fall_risk_weight=10)")
     if args.breakdown:
         n_square = cfg.cem_iterations * cfg.horizon * (LAYERS - 1)
         t_square = float(np.median(times["square matmuls"]))

@@ -106,3 +106,15 @@ def test_load_rollouts_reads_a_checkpoint_in_order_and_names_a_folder_without_on
         np.testing.assert_array_equal(loaded[1].obs, episodes[1].obs)
     with pytest.raises(ACILError, match="no DTWIL rollouts"):
         load_rollouts(tmp_path / "missing")
+
+
+def test_probability_is_the_sigmoid_of_the_logits_on_any_batch_shape():
+    risk = FallRiskModel(5, seed=3)
+    with torch.no_grad():
+        risk.in_mean.normal_()
+        risk.in_std.uniform_(0.5, 2.0)
+    states = torch.randn(8, 11, 5)[:, 1:]  # a non-contiguous slice, as the planner passes
+    expected = torch.sigmoid(risk.logits(states)).detach()
+    got = risk.probability(states)
+    assert got.shape == (8, 10)
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)

@@ -102,11 +102,26 @@ class FallRiskModel(nn.Module):
 
     @torch.inference_mode()
     def probability(self, states: torch.Tensor) -> torch.Tensor:
-        """``(..., obs_dim)`` states -> ``(...)`` fall probabilities within ``K`` steps."""
+        """``(..., obs_dim)`` states -> ``(...)`` fall probabilities within ``K`` steps.
+
+        The same function as ``sigmoid(logits(states))``, computed for the planner's large
+        batches (``population x horizon`` states per CEM iteration): the input normalisation
+        folded into the first layer's weights, each layer one ``addmm`` on a flat batch, the
+        activations in place (about half the time of the module call on 12,000 states)."""
         if states.shape[-1] != self.obs_dim:
             raise ACILError(f"FallRiskModel expects (..., {self.obs_dim}) states, got "
                             f"{tuple(states.shape)}")
-        return torch.sigmoid(self.logits(states.to(self.in_mean.dtype)))
+        linears = [m for m in self.net if isinstance(m, nn.Linear)]
+        first = linears[0]
+        weight = first.weight / self.in_std
+        bias = first.bias - weight @ self.in_mean
+        h = states.to(self.in_mean.dtype).reshape(-1, self.obs_dim)
+        for k, layer in enumerate(linears):
+            w, b = (weight, bias) if k == 0 else (layer.weight, layer.bias)
+            h = torch.addmm(b, h, w.t())
+            if k < len(linears) - 1:
+                h = nn.functional.silu(h, inplace=True)
+        return torch.sigmoid_(h).reshape(states.shape[:-1])
 
     def fit(self, trajectories: Sequence[Trajectory], epochs: int = 20, batch_size: int = 256,
             lr: float = 1e-3, val_fraction: float = 0.1, seed: int = 0) -> FallRiskFitReport:
