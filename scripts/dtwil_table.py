@@ -5,13 +5,16 @@ One row per task, from a spec that names, per task, the result files to pool (ou
 takes them::
 
     python scripts/dtwil_table.py docs/results/dtwil_table.json
+    python scripts/dtwil_table.py docs/results/dtwil_table.json --per-run H+M
 
 The spec is a JSON object ``{"tasks": [{"label": "H+B", "setting": "...", "files": [...],
 "projected_from": [...], "dtwil_bc_seeds": [0, 1, 2]}, ...]}``; paths are relative to the
 repository root. Per row: the demos' return (``expert_score`` of the ``dtwil_results.py``
 files), projected BC and DTWIL+BC as mean ± std over their policies, the difference of the
 means with its 95 % bootstrap interval (``pool_scores.bootstrap_difference``), the surrogate
-data's score as mean ± std over DTWIL runs, and the same for ``d_DTW``.
+data's score as mean ± std over DTWIL runs, and the same for ``d_DTW``. ``--per-run LABEL``
+prints instead, for that task, each DTWIL run's surrogate score next to the mean of its
+DTWIL+BC policies, and the Pearson correlation of the two over the runs.
 """
 
 from __future__ import annotations
@@ -85,6 +88,22 @@ def table_row(task: dict, root: Path = REPO) -> dict[str, str]:
     return cells
 
 
+def per_run(task: dict, root: Path = REPO) -> tuple[list[tuple[str, float, float]], float]:
+    """``(run, surrogate score, mean DTWIL+BC score)`` per DTWIL run of one task, and the
+    Pearson correlation of the two columns over the runs (NaN with fewer than 3 runs)."""
+    files = [root / f for f in task["files"]]
+    _, surrogate = _runs_info(files)
+    pooled = pool_scores.pool(files, [root / f for f in task.get("projected_from", [])],
+                              "score", task.get("dtwil_bc_seeds"))
+    by_run: dict[str, list[float]] = {}
+    for run, _, score in pooled["DTWIL+BC"]:
+        by_run.setdefault(run, []).append(score)
+    rows = [(run, surrogate[run], float(np.mean(v))) for run, v in sorted(by_run.items())]
+    r = (float(np.corrcoef([a for _, a, _ in rows], [b for *_, b in rows])[0, 1])
+         if len(rows) >= 3 else float("nan"))
+    return rows, r
+
+
 COLUMNS = [("task", "task"), ("expert", "expert"), ("projected score", "projected BC"),
            ("surrogate", "surrogate data"), ("dtwil score", "DTWIL+BC"),
            ("difference score", "difference, 95 % interval"),
@@ -103,12 +122,25 @@ def markdown(rows: list[dict[str, str]]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("spec", type=Path)
+    parser.add_argument("--per-run", metavar="LABEL", default=None,
+                        help="per DTWIL run of this task: surrogate score and DTWIL+BC mean")
     args = parser.parse_args()
     try:
         spec = json.loads(args.spec.read_text())
     except (OSError, json.JSONDecodeError) as err:
         raise DatasetError(f"{args.spec}: not a readable table spec ({err})") from err
-    print(markdown([table_row(task) for task in spec["tasks"]]))
+    if args.per_run is None:
+        print(markdown([table_row(task) for task in spec["tasks"]]))
+        return
+    tasks = [t for t in spec["tasks"] if t["label"] == args.per_run]
+    if not tasks:
+        raise DatasetError(f"no task {args.per_run!r} in {args.spec}; it has "
+                           f"{[t['label'] for t in spec['tasks']]}")
+    rows, r = per_run(tasks[0])
+    print("| DTWIL run | surrogate data | DTWIL+BC, mean over its policies |\n|---|---|---|")
+    for run, surrogate, mean in rows:
+        print(f"| {run} | {surrogate:.2f} | {mean:.2f} |")
+    print(f"Pearson correlation over {len(rows)} runs: {r:.2f}")
 
 
 if __name__ == "__main__":

@@ -106,3 +106,14 @@ def test_dtwil_table_row_pools_scores_surrogates_and_d_dtw(dtwil_table, tmp_path
     with pytest.raises(DatasetError, match="disagree on the expert score"):
         dtwil_table.table_row({"label": "H+B", "files": ["a.json", "c.json"]}, root=tmp_path)
     assert "| H+B | 3000 |" in dtwil_table.markdown([row])
+
+
+def test_dtwil_table_per_run_pairs_surrogates_with_their_policies(dtwil_table, tmp_path):
+    runs = [{"run": f"runs/r{k}", "seed": k, "surrogate_score": float(s),
+             "projected_bc_score": 1.0, "dtwil_bc_score": float(b)}
+            for k, (s, b) in enumerate([(100, 10), (200, 25), (300, 30)])]
+    _write(tmp_path / "a.json", {"expert_score": 500.0, "runs": runs})
+    _write(tmp_path / "b.json", [{"data": "runs/r0/surrogate.hdf5", "bc_seed": 1, "score": 20.0}])
+    rows, r = dtwil_table.per_run({"label": "H+M", "files": ["a.json", "b.json"]}, root=tmp_path)
+    assert rows == [("runs/r0", 100.0, 15.0), ("runs/r1", 200.0, 25.0), ("runs/r2", 300.0, 30.0)]
+    assert r == pytest.approx(np.corrcoef([100, 200, 300], [15, 25, 30])[0, 1])
