@@ -48,7 +48,10 @@ def _runs_info(paths: list[Path]) -> tuple[float, dict[str, float]]:
     """The demos' score and the surrogate score per DTWIL run, from ``dtwil_results.py`` files."""
     expert, surrogate = [], {}
     for path in paths:
-        content = json.loads(path.read_text())
+        try:
+            content = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise DatasetError(f"{path}: not a readable results JSON ({err})") from err
         if isinstance(content, dict) and "runs" in content:
             expert.append(float(content["expert_score"]))
             for run in content["runs"]:
@@ -78,11 +81,11 @@ def table_row(task: dict, root: Path = REPO) -> dict[str, str]:
         cells[f"dtwil {metric}"] = _mean_std([s for *_, s in dtwil], tight)
         cells[f"difference {metric}"] = (f"{_fmt(point, tight, True)} [{_fmt(low, tight, True)}, "
                                          f"{_fmt(high, tight, True)}]")
-        runs = {r for r, _, _ in dtwil}
-        cells["policies"] = f"{len(runs)} runs, {len(dtwil)} policies"
-        missing = runs - surrogate.keys()
-        if missing:
-            raise DatasetError(f"{task['label']}: no dtwil_results.py file for {sorted(missing)}")
+    runs = {r for r, _, _ in dtwil}
+    cells["policies"] = f"{len(runs)} runs, {len(dtwil)} policies"
+    missing = runs - surrogate.keys()
+    if missing:
+        raise DatasetError(f"{task['label']}: no dtwil_results.py file for {sorted(missing)}")
     cells["surrogate"] = _mean_std([surrogate[r] for r in sorted(runs)], small)
     cells["setting"] = task.get("setting", "")
     return cells

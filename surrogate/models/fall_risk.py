@@ -107,7 +107,7 @@ class FallRiskModel(nn.Module):
         The same function as ``sigmoid(logits(states))``, computed for the planner's large
         batches (``population x horizon`` states per CEM iteration): the input normalisation
         folded into the first layer's weights, each layer one ``addmm`` on a flat batch, the
-        activations in place (about half the time of the module call on 12,000 states)."""
+        activations in place."""
         if states.shape[-1] != self.obs_dim:
             raise ACILError(f"FallRiskModel expects (..., {self.obs_dim}) states, got "
                             f"{tuple(states.shape)}")
