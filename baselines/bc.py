@@ -69,6 +69,9 @@ class BC:
         lr: Adam learning rate.
         ent_weight: weight of the entropy bonus.
         l2_weight: weight of ``||theta||^2 / 2``.
+        obs_noise: std of the Gaussian noise added to each training batch's observations, in
+            units of the demos' per-dimension std (0: none). A regulariser for small demo
+            sets: the policy sees states near, not only on, the demonstrated ones.
         device: torch device (``"auto"``: CUDA if available).
         seed: seeds the policy initialisation and the batch order.
         logger: an SB3 ``Logger`` to record ``bc/*`` keys (optional).
@@ -89,6 +92,7 @@ class BC:
         lr: float = 1e-3,
         ent_weight: float = 1e-3,
         l2_weight: float = 0.0,
+        obs_noise: float = 0.0,
         device: str | th.device = "auto",
         seed: int = 0,
         logger: Logger | None = None,
@@ -103,12 +107,15 @@ class BC:
             raise ValueError(
                 f"ent_weight and l2_weight must be >= 0, got {ent_weight} and {l2_weight}"
             )
+        if not np.isfinite(obs_noise) or obs_noise < 0:
+            raise ValueError(f"obs_noise must be a finite number >= 0, got {obs_noise}")
         self.observation_space = observation_space
         self.action_space = action_space
         self.batch_size = int(batch_size)
         self.lr = float(lr)
         self.ent_weight = float(ent_weight)
         self.l2_weight = float(l2_weight)
+        self.obs_noise = float(obs_noise)
         self.device = get_device(device)
         self.seed = int(seed)
         self.logger = logger
@@ -137,6 +144,8 @@ class BC:
                                           self.action_space)
         self._obs = th.as_tensor(self.transitions.obs, dtype=th.float32, device=self.device)
         self._acts = th.as_tensor(self.transitions.acts, dtype=th.float32, device=self.device)
+        self._obs_std = th.clamp(self._obs.std(dim=0, unbiased=False), min=1e-8) \
+            if self._obs.shape[0] > 1 else th.ones_like(self._obs[0])
 
     @property
     def n_demos(self) -> int:
@@ -240,7 +249,7 @@ class BC:
                 if done >= budget:
                     break
                 idx = order[k * bs:(k + 1) * bs]
-                loss, terms = self.loss(self._obs[idx], self._acts[idx])
+                loss, terms = self.loss(self._noisy(self._obs[idx]), self._acts[idx])
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 self.optimizer.step()
@@ -257,6 +266,13 @@ class BC:
         for key, values in out.items():
             self.history.setdefault(key, []).extend(values)
         return {key: np.asarray(values) for key, values in out.items()}
+
+    def _noisy(self, obs: th.Tensor) -> th.Tensor:
+        """``obs`` ``(B, obs_dim)`` plus ``obs_noise``-scaled Gaussian noise (seeded)."""
+        if self.obs_noise == 0.0:
+            return obs
+        noise = th.randn(obs.shape, generator=self._rng).to(self.device)
+        return obs + self.obs_noise * self._obs_std * noise
 
     def _record(self, terms: dict[str, float], epoch: int, progress: bool) -> None:
         if self.logger is not None:

@@ -23,7 +23,7 @@ from acgym.dtw import metric_normalizer
 from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
 from baselines.runner import EXPERT_DATASETS
-from surrogate.report import add_bc_arguments, bc_summary
+from surrogate.report import add_bc_arguments, bc_settings, bc_summary, settings_record
 
 
 def main() -> None:
@@ -33,6 +33,8 @@ def main() -> None:
     add_bc_arguments(parser)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    settings = bc_settings(args)
+    record = settings_record(settings)
     spec = get_task(args.task)
     experts = list(datasets.load(EXPERT_DATASETS[spec.base_id]).trajectories)
     normalizer = metric_normalizer([t.obs for t in experts])
@@ -41,9 +43,11 @@ def main() -> None:
     for data in args.data:
         demos = list(datasets.load(data).trajectories)
         for seed in args.bc_seeds:
-            s = bc_summary(env, demos, seed, args.bc_batches, args.episodes, experts, normalizer)
+            s = bc_summary(env, demos, seed, args.bc_batches, args.episodes, experts, normalizer,
+                           **settings)
             row = {"data": data, "bc_seed": seed, "score": s["score"],
                    "d_dtw": s["d_dtw_mean"], "projection_rate": s["projection_rate"]}
+            row.update(record)
             print(json.dumps(row), flush=True)
             rows.append(row)
     print(f"| data ({spec.label}) | score, mean ± std over BC seeds | d_DTW |")

@@ -26,7 +26,7 @@ from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
 from baselines.runner import EXPERT_DATASETS
 from surrogate.dtwil import load_rollouts
-from surrogate.report import add_bc_arguments, bc_summary
+from surrogate.report import add_bc_arguments, bc_settings, bc_summary, settings_record
 
 
 def top_rollouts(run: Path, k: int, n_experts: int) -> list:
@@ -50,6 +50,8 @@ def main() -> None:
     add_bc_arguments(parser)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    settings = bc_settings(args)
+    record = settings_record(settings)
     run = Path(args.run)
     state = json.loads((run / "dtwil" / "state.json").read_text())
     spec = get_task(state["config"]["task"])
@@ -61,11 +63,13 @@ def main() -> None:
         demos = top_rollouts(run, k, len(experts))
         scores = []
         for seed in args.bc_seeds:
-            s = bc_summary(env, demos, seed, args.bc_batches, args.episodes, experts, normalizer)
+            s = bc_summary(env, demos, seed, args.bc_batches, args.episodes, experts, normalizer,
+                           **settings)
             scores.append(s["score"])
             row = {"run": str(run), "k": k, "transitions": int(sum(len(t.acts) for t in demos)),
                    "data_return": float(np.mean([t.rews.sum() for t in demos])),
                    "bc_seed": seed, "score": s["score"], "d_dtw": s["d_dtw_mean"]}
+            row.update(record)
             print(json.dumps(row), flush=True)
             rows.append(row)
         print(f"k={k}: {len(demos)} rollouts, BC {np.mean(scores):.0f} ± {np.std(scores):.0f}")

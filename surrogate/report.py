@@ -23,32 +23,80 @@ import numpy as np
 EVAL_SEED = 10_000
 
 
-def _bc_policy(env, demos, seed: int, n_batches: int):
+def _bc_policy(env, demos, seed: int, n_batches: int, bc_kwargs: dict | None = None,
+               ensemble: int = 1):
+    """BC on ``demos``; with ``ensemble`` K > 1 a :class:`~baselines.ensemble.MeanActionEnsemble`
+    of K BC policies of seeds ``seed + 1000 * k`` (k = 0..K-1; member 0 is the single BC of
+    ``seed``). ``bc_kwargs`` go to :class:`~baselines.bc.BC` (e.g. ``obs_noise``)."""
     from baselines.bc import BC
+    from baselines.ensemble import MeanActionEnsemble
 
-    bc = BC(env.observation_space, env.action_space, demos, seed=seed, device="cpu")
-    bc.train(n_batches=n_batches)
-    return bc.policy
+    if int(ensemble) < 1:
+        raise ValueError(f"ensemble must be >= 1 BC policies, got {ensemble}")
+    members = []
+    for k in range(int(ensemble)):
+        bc = BC(env.observation_space, env.action_space, demos, seed=seed + 1000 * k,
+                device="cpu", **(bc_kwargs or {}))
+        bc.train(n_batches=n_batches)
+        members.append(bc.policy)
+    return members[0] if len(members) == 1 else MeanActionEnsemble(members)
 
 
 def bc_summary(env, demos, seed: int, n_batches: int, episodes: int, experts,
-               normalizer) -> dict:
+               normalizer, bc_kwargs: dict | None = None, ensemble: int = 1) -> dict:
     """Train BC on ``demos`` and evaluate it behind the projection of ``env``'s task on
     ``episodes`` episodes (reset seeds ``EVAL_SEED + k``); the evaluation's summary (``score``,
-    ``d_dtw_mean`` against ``experts``, ``projection_rate``, ...)."""
+    ``d_dtw_mean`` against ``experts``, ``projection_rate``, ...). ``bc_kwargs`` and
+    ``ensemble``: as :func:`_bc_policy`."""
     from baselines.evaluation import evaluate_policy
 
-    policy = _bc_policy(env, demos, seed, n_batches)
+    policy = _bc_policy(env, demos, seed, n_batches, bc_kwargs, ensemble)
     return evaluate_policy(policy, env.spec.id, n_episodes=episodes, seed=EVAL_SEED,
                            expert_trajectories=experts, normalizer=normalizer).summary()
 
 
 def add_bc_arguments(parser) -> None:
-    """``--bc-seeds``, ``--bc-batches``, ``--episodes`` and ``--out`` of the BC scripts."""
+    """``--bc-seeds``, ``--bc-batches``, ``--bc KEY=VALUE``, ``--bc-ensemble``, ``--episodes``
+    and ``--out`` of the BC scripts (read the BC settings back with :func:`bc_settings`)."""
     parser.add_argument("--bc-seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--bc-batches", type=int, default=10_000)
+    parser.add_argument("--bc", action="append", metavar="KEY=VALUE",
+                        help="a baselines.bc.BC setting, e.g. --bc obs_noise=0.1 (repeatable)")
+    parser.add_argument("--bc-ensemble", type=int, default=1,
+                        help="evaluate the mean action of this many BC policies per seed")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--out", default=None)
+
+
+#: Packages whose versions change BC's numbers (recorded with each result by the BC scripts).
+RESULT_PACKAGES = ("numpy", "torch", "gymnasium", "mujoco", "stable_baselines3")
+
+
+def package_versions() -> dict[str, str]:
+    """``{package: version}`` of :data:`RESULT_PACKAGES` in this environment."""
+    import importlib
+
+    return {name: importlib.import_module(name).__version__ for name in RESULT_PACKAGES}
+
+
+def settings_record(settings: dict) -> dict:
+    """What a result row records of :func:`bc_settings`: ``bc`` and ``bc_ensemble`` where they
+    are not the defaults (so default rows keep their old keys), and the package versions."""
+    out = {}
+    if settings["bc_kwargs"]:
+        out["bc"] = dict(settings["bc_kwargs"])
+    if settings["ensemble"] != 1:
+        out["bc_ensemble"] = settings["ensemble"]
+    out["packages"] = package_versions()
+    return out
+
+
+def bc_settings(args) -> dict:
+    """The ``bc_kwargs`` and ``ensemble`` of :func:`bc_summary` from :func:`add_bc_arguments`'s
+    parsed ``args`` (``--bc`` values parsed as JSON, as ``acil surrogate --planner``)."""
+    from acgym.cli import _settings
+
+    return {"bc_kwargs": _settings(args.bc, "--bc"), "ensemble": args.bc_ensemble}
 
 
 def evaluate_run(run_dir, experts, n_batches: int = 10_000, episodes: int = 50) -> dict:

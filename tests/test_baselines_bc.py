@@ -122,3 +122,28 @@ def test_errors(maze):
         BC(obs_space, act_space, "acil/no-such-dataset-v0")
     with pytest.raises(DatasetError, match="empty"):
         BC(obs_space, act_space, [])
+
+
+def test_obs_noise_scale_and_determinism(maze):
+    demos = maze.trajectories[:3]
+    bc = BC(maze.observation_space, maze.action_space, demos, obs_noise=0.2, seed=1)
+    std = bc.transitions.obs.std(axis=0)
+    obs = torch.zeros((20_000, bc.transitions.obs.shape[1]))
+    noise = bc._noisy(obs).numpy()
+    np.testing.assert_allclose(noise.mean(axis=0), 0.0, atol=0.01 * std.max())
+    np.testing.assert_allclose(noise.std(axis=0), 0.2 * std, rtol=0.03)
+
+    def run(**kwargs):
+        b = BC(maze.observation_space, maze.action_space, demos, seed=3, batch_size=64, **kwargs)
+        b.train(n_batches=5)
+        return b.policy.parameters_to_vector()
+
+    np.testing.assert_array_equal(run(obs_noise=0.0), run())  # the default path is untouched
+    np.testing.assert_array_equal(run(obs_noise=0.1), run(obs_noise=0.1))
+    assert not np.array_equal(run(obs_noise=0.1), run())
+
+
+def test_obs_noise_errors(maze):
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="obs_noise must be a finite number >= 0"):
+            BC(maze.observation_space, maze.action_space, maze.trajectories[:1], obs_noise=bad)
