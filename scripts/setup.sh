@@ -3,6 +3,9 @@
 #   TORCH_SPEC   torch requirement to install first (default torch==2.13.0, the CPU build on
 #                the project's machines; set e.g. TORCH_SPEC=torch for your own CUDA build)
 #   VENV         virtual environment folder (default .venv)
+#   ACIL_CONSTRAINTS  a pip constraints file to install exact versions, e.g.
+#                constraints/results.txt (the versions behind docs/results); default: none, the
+#                newest versions pyproject.toml allows
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -11,6 +14,8 @@ TORCH_SPEC=${TORCH_SPEC:-torch==2.13.0}
 . "$VENV/bin/activate"
 python -m pip install --quiet --upgrade pip
 # torch before anything that depends on it, so that pip does not pick a multi-GB CUDA build
-python -c "import torch" 2>/dev/null || python -m pip install --quiet "$TORCH_SPEC"
-python -m pip install --quiet -e ".[test]"
+CONSTRAINTS=()
+[ -n "${ACIL_CONSTRAINTS:-}" ] && CONSTRAINTS=(-c "$ACIL_CONSTRAINTS")
+python -c "import torch" 2>/dev/null || python -m pip install --quiet "${CONSTRAINTS[@]}" "$TORCH_SPEC"
+python -m pip install --quiet "${CONSTRAINTS[@]}" -e ".[test]"
 python -c "import acgym, torch; print(f'acil {acgym.__version__} with torch {torch.__version__}')"
