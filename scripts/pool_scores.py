@@ -9,6 +9,9 @@ prints, per column, every score (``--metric d_dtw``: every d_DTW), their mean ±
     python scripts/pool_scores.py docs/results/dtwil_hm7_beta2_posw_30k_s1.json \\
         docs/results/dtwil_hm7_s1_beta2_posw_30k_bc_seeds.json ...
 
+Every file must come from one BC setting (``bc_seeds.py``'s ``--bc`` / ``--bc-ensemble``,
+recorded in its rows; none recorded means the defaults): pooling two settings is refused.
+
 A projected-BC score is a BC on an expert dataset (``acil/...-expert-v0``); it depends only on
 the BC seed, so one seed found in several files counts once (the files must agree on it).
 Every other dataset is DTWIL's surrogate data, counted once per (dataset, BC seed).
@@ -35,6 +38,15 @@ def _run_name(data: str) -> str:
     return data[: -len("/surrogate.hdf5")] if data.endswith("/surrogate.hdf5") else data
 
 
+def _setting(row: dict) -> str:
+    """The BC setting a result row was made with (``"default"`` when it records none)."""
+    bc, ensemble = row.get("bc") or {}, row.get("bc_ensemble", 1)
+    if not bc and ensemble == 1:
+        return "default"
+    parts = [f"{k}={v}" for k, v in sorted(bc.items())]
+    return ", ".join(parts + ([f"ensemble={ensemble}"] if ensemble != 1 else []))
+
+
 def _rows(path: Path) -> list[dict]:
     """``(column, data, bc_seed, score)`` rows of one JSON file of either script."""
     try:
@@ -48,15 +60,17 @@ def _rows(path: Path) -> list[dict]:
             rows.append({"column": "projected BC" if expert else "DTWIL+BC",
                          "data": "expert" if expert else _run_name(r["data"]),
                          "bc_seed": r["bc_seed"],
-                         "score": r["score"], "d_dtw": r.get("d_dtw")})
+                         "score": r["score"], "d_dtw": r.get("d_dtw"),
+                         "setting": _setting(r)})
     elif isinstance(content, dict) and "runs" in content:  # scripts/dtwil_results.py
         for run in content["runs"]:
             rows.append({"column": "projected BC", "data": "expert", "bc_seed": run["seed"],
                          "score": run["projected_bc_score"],
-                         "d_dtw": run.get("projected_bc_d_dtw")})
+                         "d_dtw": run.get("projected_bc_d_dtw"), "setting": "default"})
             rows.append({"column": "DTWIL+BC", "data": _run_name(run["run"]),
                          "bc_seed": run["seed"],
-                         "score": run["dtwil_bc_score"], "d_dtw": run.get("dtwil_bc_d_dtw")})
+                         "score": run["dtwil_bc_score"], "d_dtw": run.get("dtwil_bc_d_dtw"),
+                         "setting": "default"})
     else:
         raise DatasetError(f"{path}: neither a bc_seeds.py list nor a dtwil_results.py "
                            f"object with 'runs'")
@@ -71,6 +85,7 @@ def pool(paths: list[Path], projected_only: list[Path] = (), metric: str = "scor
     ``dtwil_bc_seeds``: keep only these BC seeds in the DTWIL+BC column (e.g. the table's
     protocol, BC seeds 0-2 per run, from files that also hold others); projected BC keeps all."""
     seen: dict[tuple[str, str, int], float] = {}
+    settings: dict[str, Path] = {}
     tagged = [(p, False) for p in paths] + [(p, True) for p in projected_only]
     for path, only_projected in tagged:
         for r in _rows(path):
@@ -79,6 +94,11 @@ def pool(paths: list[Path], projected_only: list[Path] = (), metric: str = "scor
             if (dtwil_bc_seeds is not None and r["column"] == "DTWIL+BC"
                     and int(r["bc_seed"]) not in dtwil_bc_seeds):
                 continue
+            settings.setdefault(r["setting"], path)
+            if len(settings) > 1:
+                (first, first_path), (other, _) = list(settings.items())[:2]
+                raise DatasetError(f"{path}: BC setting '{other}' but {first_path} has "
+                                   f"'{first}'; pool the files of one BC setting at a time")
             key = (r["column"], r["data"], int(r["bc_seed"]))
             value = r[metric]
             if value is None:

@@ -49,6 +49,26 @@ def test_pool_refuses_conflicting_scores_and_unknown_files(pool_scores, tmp_path
         pool_scores.pool([tmp_path / "d.json"])
 
 
+def test_pool_refuses_mixed_bc_settings(pool_scores, tmp_path):
+    default = _write(tmp_path / "d.json", _results("runs/x", 0, 10.0, 20.0))
+    noisy = _write(tmp_path / "n.json", [
+        {"data": "runs/y/surrogate.hdf5", "bc_seed": 1, "score": 30.0,
+         "bc": {"obs_noise": 0.1}},
+        {"data": "acil/hopper-expert-v0", "bc_seed": 1, "score": 5.0, "bc": {"obs_noise": 0.1}}])
+    ensemble = _write(tmp_path / "e.json", [
+        {"data": "runs/y/surrogate.hdf5", "bc_seed": 2, "score": 3.0, "bc_ensemble": 5}])
+    with pytest.raises(DatasetError, match="BC setting 'obs_noise=0.1' but .*d.json has "
+                                           "'default'"):
+        pool_scores.pool([default, noisy])
+    with pytest.raises(DatasetError, match="'ensemble=5'"):
+        pool_scores.pool([noisy, ensemble])
+    pooled = pool_scores.pool([noisy])
+    assert pooled["projected BC"] == [("expert", 1, 5.0)]
+    explicit_default = _write(tmp_path / "x.json", [
+        {"data": "acil/hopper-expert-v0", "bc_seed": 0, "score": 10.0, "bc_ensemble": 1}])
+    assert pool_scores.pool([default, explicit_default])["projected BC"] == [("expert", 0, 10.0)]
+
+
 def test_bootstrap_interval_brackets_the_difference(pool_scores):
     rng = np.random.default_rng(1)
     dtwil = [(f"run{r}", s, float(v)) for r in range(3) for s, v in
