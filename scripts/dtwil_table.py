@@ -8,13 +8,20 @@ takes them::
     python scripts/dtwil_table.py docs/results/dtwil_table.json --per-run H+M
 
 The spec is a JSON object ``{"tasks": [{"label": "H+B", "setting": "...", "files": [...],
-"projected_from": [...], "dtwil_bc_seeds": [0, 1, 2]}, ...]}``; paths are relative to the
-repository root. Per row: the demos' return (``expert_score`` of the ``dtwil_results.py``
-files), projected BC and DTWIL+BC as mean ± std over their policies, the difference of the
-means with its 95 % bootstrap interval (``pool_scores.bootstrap_difference``), the surrogate
-data's score as mean ± std over DTWIL runs, and the same for ``d_DTW``. ``--per-run LABEL``
-prints instead, for that task, each DTWIL run's surrogate score next to the mean of its
-DTWIL+BC policies, and the Pearson correlation of the two over the runs.
+"projected_from": [...], "dtwil_bc_seeds": [0, 1, 2], "info_from": [...]}, ...]}``; paths are
+relative to the repository root. ``info_from`` (optional): ``dtwil_results.py`` files read
+only for the demos' score, not pooled (for a row of ``bc_seeds.py`` files made with another
+BC setting, which ``pool_scores`` would refuse to pool with them); a DTWIL run named by its
+surrogate file (``results/surrogates/*.hdf5``) and in no ``dtwil_results.py`` file gets its
+surrogate score from that file (mean return; success-rate tasks, whose demos score <= 1:
+the share of trajectories with a positive return, as ``dtwil_results.py``).
+
+Per row: the demos' return (``expert_score`` of the ``dtwil_results.py`` files), projected
+BC and DTWIL+BC as mean ± std over their policies, the difference of the means with its 95 %
+bootstrap interval (``pool_scores.bootstrap_difference``), the surrogate data's score as
+mean ± std over DTWIL runs, and the same for ``d_DTW``. ``--per-run LABEL`` prints instead,
+for that task, each DTWIL run's surrogate score next to the mean of its DTWIL+BC policies,
+and the Pearson correlation of the two over the runs.
 """
 
 from __future__ import annotations
@@ -64,12 +71,41 @@ def _runs_info(paths: list[Path]) -> tuple[float, dict[str, float]]:
     return expert[0], surrogate
 
 
+def _surrogate_file_score(path: Path, success_rate: bool) -> float:
+    """The score of a surrogate dataset file as ``dtwil_results.py`` gives it."""
+    import acgym.datasets as datasets
+
+    returns = np.asarray(datasets.load(path).returns(), dtype=float)
+    return float(np.mean(returns > 0)) if success_rate else float(np.mean(returns))
+
+
+def _row_info(task: dict, root: Path) -> tuple[float, dict[str, float]]:
+    """The demos' score and the surrogate score per DTWIL run, from the row's
+    ``dtwil_results.py`` files (``files`` and ``info_from``)."""
+    files = [root / f for f in task["files"]] + [root / f for f in task.get("info_from", [])]
+    return _runs_info(files)
+
+
+def _surrogates_of(task: dict, root: Path, known: dict[str, float], runs: set[str],
+                   success_rate: bool) -> dict[str, float]:
+    """``known`` plus, for each of ``runs`` not in it, the score of its surrogate file."""
+    out = dict(known)
+    for run in sorted(runs - out.keys()):
+        if run.endswith(".hdf5") and (root / run).is_file():
+            out[run] = _surrogate_file_score(root / run, success_rate)
+    missing = runs - out.keys()
+    if missing:
+        raise DatasetError(f"{task['label']}: no dtwil_results.py file or surrogate file for "
+                           f"{sorted(missing)}")
+    return out
+
+
 def table_row(task: dict, root: Path = REPO) -> dict[str, str]:
     """One task's cells, from its spec entry (paths relative to ``root``)."""
     files = [root / f for f in task["files"]]
     projected_only = [root / f for f in task.get("projected_from", [])]
     seeds = task.get("dtwil_bc_seeds")
-    expert, surrogate = _runs_info(files)
+    expert, surrogate = _row_info(task, root)
     small = abs(expert) <= 1.0
     cells = {"task": task["label"], "expert": _fmt(expert, small)}
     for metric in ("score", "d_dtw"):
@@ -83,9 +119,7 @@ def table_row(task: dict, root: Path = REPO) -> dict[str, str]:
                                          f"{_fmt(high, tight, True)}]")
     runs = {r for r, _, _ in dtwil}
     cells["policies"] = f"{len(runs)} runs, {len(dtwil)} policies"
-    missing = runs - surrogate.keys()
-    if missing:
-        raise DatasetError(f"{task['label']}: no dtwil_results.py file for {sorted(missing)}")
+    surrogate = _surrogates_of(task, root, surrogate, runs, small)
     cells["surrogate"] = _mean_std([surrogate[r] for r in sorted(runs)], small)
     cells["setting"] = task.get("setting", "")
     return cells
@@ -95,9 +129,11 @@ def per_run(task: dict, root: Path = REPO) -> tuple[list[tuple[str, float, float
     """``(run, surrogate score, mean DTWIL+BC score)`` per DTWIL run of one task, and the
     Pearson correlation of the two columns over the runs (NaN with fewer than 3 runs)."""
     files = [root / f for f in task["files"]]
-    _, surrogate = _runs_info(files)
     pooled = pool_scores.pool(files, [root / f for f in task.get("projected_from", [])],
                               "score", task.get("dtwil_bc_seeds"))
+    expert, known = _row_info(task, root)
+    surrogate = _surrogates_of(task, root, known, {r for r, _, _ in pooled["DTWIL+BC"]},
+                               abs(expert) <= 1.0)
     by_run: dict[str, list[float]] = {}
     for run, _, score in pooled["DTWIL+BC"]:
         by_run.setdefault(run, []).append(score)

@@ -137,3 +137,37 @@ def test_dtwil_table_per_run_pairs_surrogates_with_their_policies(dtwil_table, t
     rows, r = dtwil_table.per_run({"label": "H+M", "files": ["a.json", "b.json"]}, root=tmp_path)
     assert rows == [("runs/r0", 100.0, 15.0), ("runs/r1", 200.0, 25.0), ("runs/r2", 300.0, 30.0)]
     assert r == pytest.approx(np.corrcoef([100, 200, 300], [15, 25, 30])[0, 1])
+
+
+def test_dtwil_table_row_of_another_bc_setting_reads_info_and_surrogate_files(dtwil_table,
+                                                                              tmp_path):
+    import acgym.datasets as d
+
+    maze = d.load("acil/maze2d-expert-v0")
+    (tmp_path / "results").mkdir()
+    d.save_hdf5(maze.trajectories[:4], tmp_path / "results" / "s0.hdf5", maze.metadata)
+    rets = np.array([t.rews.sum() for t in maze.trajectories[:4]])
+    _write(tmp_path / "info.json", {"expert_score": 1.0, "runs": [
+        {"run": "runs/old", "seed": 0, "surrogate_score": 0.5, "projected_bc_score": 0.1,
+         "dtwil_bc_score": 0.2}]})
+    _write(tmp_path / "noisy.json", [
+        {"data": "results/s0.hdf5", "bc_seed": 0, "score": 0.8, "d_dtw": 3.0,
+         "bc": {"obs_noise": 0.1}},
+        {"data": "acil/maze2d-expert-v0", "bc_seed": 0, "score": 0.6, "d_dtw": 4.0,
+         "bc": {"obs_noise": 0.1}}])
+    task = {"label": "M+B", "files": ["noisy.json"], "info_from": ["info.json"]}
+    row = dtwil_table.table_row(task, root=tmp_path)
+    assert row["expert"] == "1.00" and row["dtwil score"] == "0.80 ± 0.00"
+    assert row["surrogate"] == f"{np.mean(rets > 0):.2f} ± 0.00"
+    assert dtwil_table.per_run(task, root=tmp_path)[0] == [
+        ("results/s0.hdf5", float(np.mean(rets > 0)), 0.8)]
+    with pytest.raises(DatasetError, match="BC setting"):  # info files are not pooled
+        dtwil_table.table_row({"label": "M+B", "files": ["noisy.json", "info.json"]},
+                              root=tmp_path)
+    _write(tmp_path / "lost.json", [{"data": "results/gone.hdf5", "bc_seed": 0, "score": 0.8,
+                                     "d_dtw": 1.0},
+                                    {"data": "acil/maze2d-expert-v0", "bc_seed": 0,
+                                     "score": 0.6, "d_dtw": 1.0}])
+    with pytest.raises(DatasetError, match="no dtwil_results.py file or surrogate file"):
+        dtwil_table.table_row({"label": "M+B", "files": ["lost.json"],
+                               "info_from": ["info.json"]}, root=tmp_path)
