@@ -47,6 +47,12 @@ def _setting(row: dict) -> str:
     return ", ".join(parts + ([f"ensemble={ensemble}"] if ensemble != 1 else []))
 
 
+def _setting_of(paths: list[Path]) -> str:
+    """The one BC setting of ``paths`` (their rows must agree; see :func:`pool`)."""
+    settings = {r["setting"] for path in paths for r in _rows(path)}
+    return ", ".join(sorted(settings))
+
+
 def _rows(path: Path) -> list[dict]:
     """``(column, data, bc_seed, score)`` rows of one JSON file of either script."""
     try:
@@ -142,8 +148,20 @@ def main() -> None:
     parser.add_argument("--metric", default="score", choices=["score", "d_dtw"])
     parser.add_argument("--dtwil-bc-seeds", nargs="+", type=int, default=None,
                         help="keep only these BC seeds in the DTWIL+BC column (default: all)")
+    parser.add_argument("--projected-setting-from", nargs="+", type=Path, default=None,
+                        help="take the projected-BC column from these files instead, pooled "
+                             "apart (they may hold another BC setting than FILES: e.g. "
+                             "DTWIL+BC with input noise against projected BC without)")
     args = parser.parse_args()
     pooled = pool(args.files, args.projected_from, args.metric, args.dtwil_bc_seeds)
+    if args.projected_setting_from is not None:
+        other = pool(args.projected_setting_from, metric=args.metric)
+        if "projected BC" not in other:
+            raise DatasetError(f"no projected-BC score in {args.projected_setting_from}")
+        pooled["projected BC"] = other["projected BC"]
+        setting = _setting_of(args.projected_setting_from)
+        print(f"projected BC from {len(args.projected_setting_from)} other files, "
+              f"BC setting '{setting}'; DTWIL+BC's: '{_setting_of(args.files)}'")
     for column, entries in pooled.items():
         scores = np.array([s for _, _, s in entries])
         fmt = "{:.2f}" if np.all(np.abs(scores) <= 1.0) else "{:.0f}"

@@ -171,3 +171,26 @@ def test_dtwil_table_row_of_another_bc_setting_reads_info_and_surrogate_files(dt
     with pytest.raises(DatasetError, match="no dtwil_results.py file or surrogate file"):
         dtwil_table.table_row({"label": "M+B", "files": ["lost.json"],
                                "info_from": ["info.json"]}, root=tmp_path)
+
+
+def test_projected_setting_from_compares_across_settings(pool_scores, tmp_path, monkeypatch,
+                                                         capsys):
+    noisy = _write(tmp_path / "n.json", [
+        {"data": "runs/y/surrogate.hdf5", "bc_seed": 0, "score": 30.0, "bc": {"obs_noise": 0.1}},
+        {"data": "runs/y/surrogate.hdf5", "bc_seed": 1, "score": 34.0, "bc": {"obs_noise": 0.1}}])
+    default = _write(tmp_path / "d.json", [
+        {"data": "acil/hopper-expert-v0", "bc_seed": 0, "score": 10.0},
+        {"data": "acil/hopper-expert-v0", "bc_seed": 1, "score": 14.0},
+        {"data": "runs/z/surrogate.hdf5", "bc_seed": 0, "score": 99.0}])  # not taken
+    monkeypatch.setattr("sys.argv", ["pool_scores.py", str(noisy),
+                                     "--projected-setting-from", str(default)])
+    pool_scores.main()
+    out = capsys.readouterr().out
+    assert "BC setting 'default'; DTWIL+BC's: 'obs_noise=0.1'" in out
+    assert "DTWIL+BC: 32 ± 2 over 2 policies" in out
+    assert "projected BC: 12 ± 2 over 2 policies" in out
+    assert "DTWIL+BC - projected BC: 20," in out
+    monkeypatch.setattr("sys.argv", ["pool_scores.py", str(noisy),
+                                     "--projected-setting-from", str(noisy)])
+    with pytest.raises(DatasetError, match="no projected-BC score"):
+        pool_scores.main()
