@@ -11,6 +11,8 @@ prints, per column, every score (``--metric d_dtw``: every d_DTW), their mean ±
 
 Every file must come from one BC setting (``bc_seeds.py``'s ``--bc`` / ``--bc-ensemble``,
 recorded in its rows; none recorded means the defaults): pooling two settings is refused.
+``bc_top_rollouts.py`` rows (BC on the ``k`` lowest-DTW rollouts per demo) are DTWIL+BC rows
+whose setting includes ``k``; compare them with projected BC by ``--projected-setting-from``.
 
 A projected-BC score is a BC on an expert dataset (``acil/...-expert-v0``); it depends only on
 the BC seed, so one seed found in several files counts once (the files must agree on it).
@@ -47,9 +49,10 @@ def _setting(row: dict) -> str:
     return ", ".join(parts + ([f"ensemble={ensemble}"] if ensemble != 1 else []))
 
 
-def _setting_of(paths: list[Path]) -> str:
-    """The one BC setting of ``paths`` (their rows must agree; see :func:`pool`)."""
-    settings = {r["setting"] for path in paths for r in _rows(path)}
+def _setting_of(paths: list[Path], top_k: int | None = None) -> str:
+    """The BC setting of ``paths``' rows (of ``k`` ``top_k`` where given; see :func:`pool`)."""
+    settings = {r["setting"] for path in paths for r in _rows(path)
+                if top_k is None or r.get("k", top_k) == top_k}
     return ", ".join(sorted(settings))
 
 
@@ -60,8 +63,16 @@ def _rows(path: Path) -> list[dict]:
     except (OSError, json.JSONDecodeError) as err:
         raise DatasetError(f"{path}: not a readable results JSON ({err})") from err
     rows = []
-    if isinstance(content, list):  # scripts/bc_seeds.py
+    if isinstance(content, list):  # scripts/bc_seeds.py or scripts/bc_top_rollouts.py
         for r in content:
+            if "data" not in r and {"run", "k"} <= r.keys():  # bc_top_rollouts.py
+                setting = _setting(r)
+                rows.append({"column": "DTWIL+BC", "data": _run_name(str(r["run"])),
+                             "bc_seed": r["bc_seed"], "score": r["score"],
+                             "d_dtw": r.get("d_dtw"), "k": int(r["k"]),
+                             "setting": f"top {r['k']} rollouts per demo"
+                                        + ("" if setting == "default" else f", {setting}")})
+                continue
             expert = str(r["data"]).startswith("acil/")
             rows.append({"column": "projected BC" if expert else "DTWIL+BC",
                          "data": "expert" if expert else _run_name(r["data"]),
@@ -84,18 +95,22 @@ def _rows(path: Path) -> list[dict]:
 
 
 def pool(paths: list[Path], projected_only: list[Path] = (), metric: str = "score",
-         dtwil_bc_seeds: list[int] | None = None) -> dict[str, list[tuple[str, int, float]]]:
+         dtwil_bc_seeds: list[int] | None = None,
+         top_k: int | None = None) -> dict[str, list[tuple[str, int, float]]]:
     """Column -> ``(data, bc_seed, score)`` entries, each (data, BC seed) once; of the files
     in ``projected_only`` only the projected-BC scores are taken (e.g. a shorter budget's run
     whose projected BC is the same). ``metric``: ``"score"`` or ``"d_dtw"``.
     ``dtwil_bc_seeds``: keep only these BC seeds in the DTWIL+BC column (e.g. the table's
-    protocol, BC seeds 0-2 per run, from files that also hold others); projected BC keeps all."""
+    protocol, BC seeds 0-2 per run, from files that also hold others); projected BC keeps all.
+    ``top_k``: of ``bc_top_rollouts.py`` rows keep only those of this ``k``."""
     seen: dict[tuple[str, str, int], float] = {}
     settings: dict[str, Path] = {}
     tagged = [(p, False) for p in paths] + [(p, True) for p in projected_only]
     for path, only_projected in tagged:
         for r in _rows(path):
             if only_projected and r["column"] != "projected BC":
+                continue
+            if top_k is not None and r.get("k", top_k) != top_k:
                 continue
             if (dtwil_bc_seeds is not None and r["column"] == "DTWIL+BC"
                     and int(r["bc_seed"]) not in dtwil_bc_seeds):
@@ -148,12 +163,15 @@ def main() -> None:
     parser.add_argument("--metric", default="score", choices=["score", "d_dtw"])
     parser.add_argument("--dtwil-bc-seeds", nargs="+", type=int, default=None,
                         help="keep only these BC seeds in the DTWIL+BC column (default: all)")
+    parser.add_argument("--top-k", type=int, default=None,
+                        help="of bc_top_rollouts.py rows keep only those of this k")
     parser.add_argument("--projected-setting-from", nargs="+", type=Path, default=None,
                         help="take the projected-BC column from these files instead, pooled "
                              "apart (they may hold another BC setting than FILES: e.g. "
                              "DTWIL+BC with input noise against projected BC without)")
     args = parser.parse_args()
-    pooled = pool(args.files, args.projected_from, args.metric, args.dtwil_bc_seeds)
+    pooled = pool(args.files, args.projected_from, args.metric, args.dtwil_bc_seeds,
+                  args.top_k)
     if args.projected_setting_from is not None:
         other = pool(args.projected_setting_from, metric=args.metric)
         if "projected BC" not in other:
@@ -161,7 +179,7 @@ def main() -> None:
         pooled["projected BC"] = other["projected BC"]
         setting = _setting_of(args.projected_setting_from)
         print(f"projected BC from {len(args.projected_setting_from)} other files, "
-              f"BC setting '{setting}'; DTWIL+BC's: '{_setting_of(args.files)}'")
+              f"BC setting '{setting}'; DTWIL+BC's: '{_setting_of(args.files, args.top_k)}'")
     for column, entries in pooled.items():
         scores = np.array([s for _, _, s in entries])
         fmt = "{:.2f}" if np.all(np.abs(scores) <= 1.0) else "{:.0f}"

@@ -194,3 +194,20 @@ def test_projected_setting_from_compares_across_settings(pool_scores, tmp_path, 
                                      "--projected-setting-from", str(noisy)])
     with pytest.raises(DatasetError, match="no projected-BC score"):
         pool_scores.main()
+
+
+def test_top_rollout_rows_are_a_setting_of_their_own(pool_scores, tmp_path):
+    top = _write(tmp_path / "t.json", [
+        {"run": "runs/x", "k": 2, "transitions": 10, "bc_seed": 0, "score": 5.0, "d_dtw": 1.0},
+        {"run": "runs/x", "k": 2, "transitions": 10, "bc_seed": 1, "score": 7.0, "d_dtw": 1.0}])
+    assert pool_scores.pool([top]) == {"DTWIL+BC": [("runs/x", 0, 5.0), ("runs/x", 1, 7.0)]}
+    both = _write(tmp_path / "b.json", [
+        {"run": "runs/x", "k": 3, "transitions": 10, "bc_seed": 0, "score": 6.0}])
+    with pytest.raises(DatasetError, match="'top 3 rollouts per demo' but .*t.json has "
+                                           "'top 2 rollouts per demo'"):
+        pool_scores.pool([top, both])
+    assert pool_scores.pool([top, both], top_k=3) == {"DTWIL+BC": [("runs/x", 0, 6.0)]}
+    default = _write(tmp_path / "d.json", [{"data": "acil/hopper-expert-v0", "bc_seed": 0,
+                                            "score": 1.0}])
+    with pytest.raises(DatasetError, match="BC setting"):
+        pool_scores.pool([top, default])
