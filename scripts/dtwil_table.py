@@ -74,9 +74,9 @@ def _runs_info(paths: list[Path]) -> tuple[float, dict[str, float]]:
 def _surrogate_file_score(path: Path, success_rate: bool) -> float:
     """The score of a surrogate dataset file as ``dtwil_results.py`` gives it."""
     import acgym.datasets as datasets
+    from surrogate.report import surrogate_score
 
-    returns = np.asarray(datasets.load(path).returns(), dtype=float)
-    return float(np.mean(returns > 0)) if success_rate else float(np.mean(returns))
+    return surrogate_score(datasets.load(path).returns(), success_rate)
 
 
 def _row_info(task: dict, root: Path) -> tuple[float, dict[str, float]]:

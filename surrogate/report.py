@@ -99,6 +99,13 @@ def bc_settings(args) -> dict:
     return {"bc_kwargs": _settings(args.bc, "--bc"), "ensemble": args.bc_ensemble}
 
 
+def surrogate_score(returns, success_rate: bool) -> float:
+    """The score of surrogate trajectories of returns ``returns`` ``(N,)``: their mean return,
+    or for a success-rate task (Maze2d, sparse reward) the share with a positive return."""
+    returns = np.asarray(returns, dtype=float)
+    return float(np.mean(returns > 0)) if success_rate else float(np.mean(returns))
+
+
 def evaluate_run(run_dir, experts, n_batches: int = 10_000, episodes: int = 50) -> dict:
     """Scores of one DTWIL run folder (its seed is read from its checkpoint)."""
     import gymnasium as gym
@@ -119,8 +126,7 @@ def evaluate_run(run_dir, experts, n_batches: int = 10_000, episodes: int = 50) 
            "env_steps": state["run"]["env_steps"]}
     sur_returns = np.array([np.sum(t.rews) for t in surrogate.trajectories])
     maze = spec.base_id == "ACIL/Maze2d-v0"
-    out["surrogate_score"] = float(np.mean(sur_returns > 0)) if maze else \
-        float(np.mean(sur_returns))
+    out["surrogate_score"] = surrogate_score(sur_returns, success_rate=maze)
     for name, demos in (("projected_bc", experts), ("dtwil_bc", surrogate.trajectories)):
         summary = bc_summary(env, demos, seed, n_batches, episodes, experts, normalizer)
         out[f"{name}_score"] = summary["score"]
