@@ -6,6 +6,7 @@ Each subcommand is a thin layer over a library function; run ``acil <cmd> --help
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import sys
 from pathlib import Path
@@ -92,9 +93,14 @@ def _cmd_surrogate(args) -> int:
     experts = _load_experts(args.experts, args.task, args.n_experts)
     result = generate_surrogates(config, experts, Path(args.out) / "dtwil", resume=args.resume,
                                  max_iterations=args.max_iterations)
-    paths = write_surrogates(result, args.out, command="acil " + " ".join(sys.argv[1:]),
-                             experts_source=args.experts or "shipped expert demos")
+    command = "acil " + " ".join(sys.argv[1:])
+    source = args.experts or "shipped expert demos"
+    paths = write_surrogates(result, args.out, command=command, experts_source=source)
     print(f"surrogate dataset: {paths['hdf5']} (Minari root {Path(args.out) / 'minari'})")
+    if args.top_k > 1:
+        paths = write_surrogates(result, args.out, command=command, experts_source=source,
+                                 top_k=args.top_k)
+        print(f"the {args.top_k} lowest-DTW rollouts per demo: {paths['hdf5']}")
     return 0
 
 
@@ -120,9 +126,15 @@ def _cmd_bc(args) -> int:
 
     from baselines.bc import BC
 
+    settings = _settings(args.bc, "--bc")
+    allowed = set(inspect.signature(BC).parameters) - {
+        "observation_space", "action_space", "demonstrations", "seed", "device", "logger"}
+    unknown = sorted(set(settings) - allowed)
+    if unknown:
+        raise ACILError(f"--bc: unknown BC setting(s) {unknown}; known: {sorted(allowed)}")
     env = gym.make(get_task_id(args.task))
     bc = BC(env.observation_space, env.action_space, args.data, seed=args.seed,
-            device=args.device)
+            device=args.device, **settings)
     history = bc.train(n_batches=args.batches)
     bc.save(args.out)
     print(f"BC on {args.data}: final loss {history['loss'][-1]:.4f}; policy saved to {args.out}")
@@ -208,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "termination_penalty=10 (repeatable)")
     p.add_argument("--model", action="append", metavar="KEY=VALUE", help="override a "
                    "ModelConfig setting, e.g. --model hidden=200 (repeatable)")
+    p.add_argument("--top-k", type=int, default=1, metavar="K", help="also write the K "
+                   "lowest-DTW rollouts per demo as OUT/surrogate_topK.hdf5 (and Minari); "
+                   "not the paper's, which keeps one (default 1: only that)")
     p.set_defaults(func=_cmd_surrogate)
 
     p = sub.add_parser("demo", help="quick DTWIL vs projected BC on Maze2d-MB (minutes)")
@@ -225,6 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batches", type=int, default=10_000, help="gradient steps")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
+    p.add_argument("--bc", action="append", metavar="KEY=VALUE", help="a baselines.bc.BC "
+                   "setting, e.g. --bc obs_noise=0.1 (repeatable)")
     p.set_defaults(func=_cmd_bc)
 
     p = sub.add_parser("evaluate", help="evaluate a policy on a constrained task")

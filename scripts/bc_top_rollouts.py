@@ -2,7 +2,8 @@
 
 DTWIL keeps one surrogate per expert trajectory (the paper's Algorithm 1); this asks whether BC
 gains from more of the run's rollouts. Every rollout of the run is in its checkpoint
-(``dtwil/rollouts.npz``, in the order of ``dtwil/episodes.csv``), so no rerun is needed:
+(``dtwil/rollouts.npz``), so no rerun is needed (``acil surrogate --top-k K`` writes the same
+data as a dataset, ``surrogate.export.top_rollouts`` picks it):
 
     python scripts/bc_top_rollouts.py --run runs/hb5_h30pen_s0 --k 3 12 --bc-seeds 0 1 2 \\
         --out docs/results/dtwil_hb5_top_rollouts.json
@@ -11,7 +12,6 @@ gains from more of the run's rollouts. Every rollout of the run is in its checkp
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
 
@@ -21,26 +21,12 @@ import torch
 
 import acgym.datasets as datasets
 from acgym.dtw import metric_normalizer
-from acgym.errors import DatasetError
 from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
 from baselines.runner import EXPERT_DATASETS
-from surrogate.dtwil import load_rollouts
+from surrogate.dtwil import load_result
+from surrogate.export import top_rollouts
 from surrogate.report import add_bc_arguments, bc_settings, bc_summary, settings_record
-
-
-def top_rollouts(run: Path, k: int, n_experts: int) -> list:
-    """The ``k`` lowest-DTW rollouts of each of the ``n_experts`` expert trajectories."""
-    rows = list(csv.DictReader(open(run / "dtwil" / "episodes.csv")))
-    rollouts = load_rollouts(run)
-    if len(rows) != len(rollouts):
-        raise DatasetError(f"{run}: {len(rows)} episodes in episodes.csv but {len(rollouts)} "
-                           f"rollouts in rollouts.npz; is the run folder complete?")
-    chosen = []
-    for e in range(n_experts):
-        mine = [i for i, r in enumerate(rows) if int(r["expert"]) == e]
-        chosen += [rollouts[i] for i in sorted(mine, key=lambda i: float(rows[i]["dtw"]))[:k]]
-    return chosen
 
 
 def main() -> None:
@@ -53,14 +39,14 @@ def main() -> None:
     settings = bc_settings(args)
     record = settings_record(settings)
     run = Path(args.run)
-    state = json.loads((run / "dtwil" / "state.json").read_text())
-    spec = get_task(state["config"]["task"])
+    result = load_result(run)
+    spec = get_task(result.config.task)
     experts = list(datasets.load(EXPERT_DATASETS[spec.base_id]).trajectories)
     normalizer = metric_normalizer([t.obs for t in experts])
     env = gym.make(spec.id)
     rows = []
     for k in args.k:
-        demos = top_rollouts(run, k, len(experts))
+        demos = [t for _, _, t in top_rollouts(result, k)]
         scores = []
         for seed in args.bc_seeds:
             s = bc_summary(env, demos, seed, args.bc_batches, args.episodes, experts, normalizer,

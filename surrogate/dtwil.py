@@ -230,6 +230,31 @@ class DTWILResult:
     best_dtw: list[float]
     state: RunState
     config: DTWILConfig
+    rollouts: list[Trajectory] = field(default_factory=list)
+    """Every alignment episode, in the order they ran (``state.history[i]`` describes
+    ``rollouts[i]``)."""
+
+
+def load_result(run_dir) -> DTWILResult:
+    """The :class:`DTWILResult` held by a DTWIL checkpoint folder (``OUT`` or ``OUT/dtwil``),
+    as :func:`generate_surrogates` returned it, without running anything."""
+    run = Path(run_dir)
+    if not (run / "state.json").exists() and (run / "dtwil" / "state.json").exists():
+        run = run / "dtwil"
+    if not (run / "state.json").exists():
+        raise ACILError(f"{run_dir} holds no DTWIL checkpoint (no state.json in it or in its "
+                        "dtwil/ folder)")
+    saved = json.loads((run / "state.json").read_text())
+    state = RunState(**saved["run"])
+    state.best_dtw = [math.inf if v is None else v for v in state.best_dtw]
+    surrogates = (_trajs_from_arrays(run / "surrogates.npz")
+                  if (run / "surrogates.npz").exists() else {})
+    rollouts = load_rollouts(run) if (run / "rollouts.npz").exists() else []
+    if len(rollouts) != len(state.history):
+        raise ACILError(f"{run}: {len(state.history)} episodes in state.json but "
+                        f"{len(rollouts)} rollouts in rollouts.npz; is the folder complete?")
+    return DTWILResult(surrogates, list(state.best_dtw), state,
+                       DTWILConfig.from_dict(saved["config"]), rollouts)
 
 
 def reset_to_expert_start(env: gym.Env, expert: Trajectory, seed: int) -> np.ndarray:
@@ -414,7 +439,7 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
     if writer is not None:
         writer.close()
     env.close()
-    return DTWILResult(surrogates, list(run.best_dtw), run, config)
+    return DTWILResult(surrogates, list(run.best_dtw), run, config, rollouts)
 
 
 def _fit_fall_risk(config: DTWILConfig, data: list[Trajectory], device, seed: int):

@@ -12,25 +12,60 @@ from pathlib import Path
 import numpy as np
 
 from acgym.datasets import DatasetMetadata, Trajectory, save_hdf5, save_minari
-from acgym.errors import DatasetError
+from acgym.errors import ACILError, DatasetError
 from acgym.tasks import get_task
 
 
-def surrogate_dataset_id(task: str) -> str:
-    """``acil/<base>-<label>-surrogate-v0``, e.g. ``acil/maze2d-mb-surrogate-v0``."""
+def surrogate_dataset_id(task: str, top_k: int = 1) -> str:
+    """``acil/<base>-<label>-surrogate-v0``, e.g. ``acil/maze2d-mb-surrogate-v0``; with
+    ``top_k > 1``, ``acil/<base>-<label>-surrogate-top<k>-v0``."""
     spec = get_task(task)
     base = spec.base_id.split("/")[1].split("-")[0].lower()
     label = spec.label.replace("+", "").lower()
-    return f"acil/{base}-{label}-surrogate-v0"
+    suffix = "" if top_k == 1 else f"-top{top_k}"
+    return f"acil/{base}-{label}-surrogate{suffix}-v0"
+
+
+def top_rollouts(result, k: int) -> list[tuple[int, float, Trajectory]]:
+    """The ``k`` lowest-DTW alignment rollouts of each expert trajectory of ``result`` (a
+    :class:`surrogate.dtwil.DTWILResult` holding its rollouts, e.g. from
+    :func:`surrogate.dtwil.load_result`).
+
+    With ``k = 1`` these are the run's surrogates (Algorithm 1 keeps the first of equal
+    DTWs, and so does this). An expert trajectory with fewer than ``k`` rollouts gives all it
+    has.
+
+    Returns:
+        ``(expert_index, dtw, trajectory)`` tuples, by expert index and then by DTW.
+    """
+    if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+        raise ACILError(f"top_k must be a positive integer, got {k!r}")
+    history = result.state.history
+    if len(result.rollouts) != len(history):
+        raise ACILError(f"the run holds {len(result.rollouts)} rollouts for {len(history)} "
+                        "episodes; load it with surrogate.dtwil.load_result(RUN_DIR)")
+    by_expert: dict[int, list[int]] = {}
+    for i, h in enumerate(history):
+        by_expert.setdefault(int(h["expert"]), []).append(i)
+    chosen = []
+    for e in sorted(by_expert):
+        best = sorted(by_expert[e], key=lambda i: history[i]["dtw"])[:k]  # stable: ties by order
+        chosen += [(e, float(history[i]["dtw"]), result.rollouts[i]) for i in best]
+    return chosen
 
 
 def write_surrogates(result, out_dir, command: str, experts_source: str,
-                     overwrite: bool = True) -> dict[str, Path]:
+                     overwrite: bool = True, top_k: int = 1) -> dict[str, Path]:
     """Write ``result`` (a :class:`surrogate.dtwil.DTWILResult`) under ``out_dir``.
 
     Files: ``surrogate.hdf5`` (plain layout) and a Minari root ``minari/`` holding
     :func:`surrogate_dataset_id`. Each trajectory's infos carry its expert index and its DTW to
     that expert (``expert_index``, ``dtw_to_expert``, repeated per step).
+
+    With ``top_k > 1`` (not the paper's: its Algorithm 1 keeps one surrogate per expert
+    trajectory) the dataset holds the ``top_k`` lowest-DTW rollouts of each expert trajectory
+    (:func:`top_rollouts`), in ``surrogate_top<k>.hdf5`` and
+    ``surrogate_dataset_id(task, top_k)``; ``result`` must hold its rollouts.
 
     Returns:
         ``{"hdf5": path, "minari": path}``.
@@ -39,33 +74,37 @@ def write_surrogates(result, out_dir, command: str, experts_source: str,
     constraint = spec.make_constraint(result.config.bound)
     if not result.surrogates:
         raise DatasetError("DTWIL produced no surrogate trajectory (budget too small?)")
+    if top_k == 1:
+        chosen = [(i, result.best_dtw[i], result.surrogates[i]) for i in sorted(result.surrogates)]
+    else:
+        chosen = top_rollouts(result, top_k)
     trajs = []
-    for index in sorted(result.surrogates):
-        t = result.surrogates[index]
+    for index, distance, t in chosen:
         n = len(t.acts)
         trajs.append(Trajectory(obs=t.obs, acts=t.acts, rews=t.rews, terminal=t.terminal,
                                 infos={"expert_index": np.full(n, index, dtype=np.int64),
-                                       "dtw_to_expert": np.full(n, result.best_dtw[index])}))
+                                       "dtw_to_expert": np.full(n, distance)}))
 
     def checker(obs, acts):
         return np.asarray(constraint.is_feasible(obs if constraint.needs_obs else None, acts,
                                                  atol=1e-8))
 
     returns = [float(np.sum(t.rews)) for t in trajs]
+    kept = "one" if top_k == 1 else f"the {top_k} lowest-DTW rollouts"
     meta = DatasetMetadata(
         env_id=spec.base_id, task=spec.label, kind="surrogate", command=command,
         constraint=constraint.to_dict(),
         expert_return=None,
-        description=f"DTWIL surrogate demonstrations for {spec.label} ({spec.id}), one per "
+        description=f"DTWIL surrogate demonstrations for {spec.label} ({spec.id}), {kept} per "
                     f"expert trajectory of {experts_source}",
         extra={"experts": experts_source, "budget": result.config.budget,
                "env_steps": result.state.env_steps, "iterations": result.state.iteration,
-               "dtw_to_expert": [result.best_dtw[i] for i in sorted(result.surrogates)],
+               "dtw_to_expert": [d for _, d, _ in chosen], "top_k": top_k,
                "returns": returns, "mean_return": float(np.mean(returns))},
     )
     out = Path(out_dir)
-    hdf5 = save_hdf5(trajs, out / "surrogate.hdf5", meta, overwrite=overwrite,
-                     constraint_checker=checker)
-    minari = save_minari(trajs, surrogate_dataset_id(spec.id), meta, out / "minari",
+    name = "surrogate.hdf5" if top_k == 1 else f"surrogate_top{top_k}.hdf5"
+    hdf5 = save_hdf5(trajs, out / name, meta, overwrite=overwrite, constraint_checker=checker)
+    minari = save_minari(trajs, surrogate_dataset_id(spec.id, top_k), meta, out / "minari",
                          overwrite=overwrite, constraint_checker=checker)
     return {"hdf5": hdf5, "minari": minari}

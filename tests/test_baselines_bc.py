@@ -147,3 +147,18 @@ def test_obs_noise_errors(maze):
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="obs_noise must be a finite number >= 0"):
             BC(maze.observation_space, maze.action_space, maze.trajectories[:1], obs_noise=bad)
+
+
+def test_cli_passes_bc_settings_and_names_unknown_ones(tmp_path, capsys):
+    from acgym.cli import main
+
+    out = tmp_path / "bc.zip"
+    base = ["bc", "--data", "acil/maze2d-expert-v0", "--task", "M+B", "--batches", "3",
+            "--device", "cpu", "--out", str(out)]
+    assert main(base + ["--bc", "obs_noise=0.1", "--bc", "batch_size=32"]) == 0
+    assert out.exists()
+    with pytest.raises(ValueError, match="batch_size must be >= 1"):  # the settings reach BC
+        main(base + ["--bc", "batch_size=0"])
+    assert main(base + ["--bc", "obs_nois=0.1"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown BC setting(s) ['obs_nois']" in err and "obs_noise" in err

@@ -12,8 +12,13 @@ import acgym.datasets as datasets
 from acgym.constraints import Box
 from acgym.dtw import batched_dtw
 from acgym.errors import ACILError
-from surrogate.dtwil import HOPPER_POSITION_WEIGHTED, generate_surrogates, make_config
-from surrogate.export import write_surrogates
+from surrogate.dtwil import (
+    HOPPER_POSITION_WEIGHTED,
+    generate_surrogates,
+    load_result,
+    make_config,
+)
+from surrogate.export import top_rollouts, write_surrogates
 from surrogate.planning.alignment import AlignmentController, AlignmentObjective, PlannerConfig
 
 
@@ -116,8 +121,10 @@ def _experts(n=2, length=15):
 
 def test_end_to_end_maze_writes_a_feasible_surrogate_dataset(tmp_path):
     torch.set_num_threads(1)
-    result = generate_surrogates(_tiny_config(), _experts(), tmp_path / "run", progress=False)
-    assert result.state.env_steps == 90
+    result = generate_surrogates(_tiny_config(budget=180), _experts(), tmp_path / "run",
+                                 progress=False)
+    # episodes of 5 x 15 steps, the third cut by the budget: demo 0 twice, demo 1 once
+    assert result.state.env_steps == 180 and result.state.iteration == 3
     assert set(result.surrogates) == {0, 1}
     assert all(np.isfinite(result.best_dtw))
     paths = write_surrogates(result, tmp_path, command="test", experts_source="test")
@@ -129,6 +136,33 @@ def test_end_to_end_maze_writes_a_feasible_surrogate_dataset(tmp_path):
     minari = datasets.load(paths["minari"])
     assert len(minari.trajectories) == 2
     assert (tmp_path / "run" / "episodes.csv").read_text().count("\n") == 1 + result.state.iteration
+
+    # the checkpoint gives the same result back, rollouts included
+    loaded_run = load_result(tmp_path / "run")
+    assert loaded_run.best_dtw == result.best_dtw and len(loaded_run.rollouts) == 3
+    for a, b in zip(loaded_run.rollouts, result.rollouts):
+        np.testing.assert_array_equal(a.acts, b.acts)
+    # top-1 is Algorithm 1's surrogates; top-2 the two lowest-DTW rollouts of each demo (all
+    # of demo 1's one)
+    assert [(e, d) for e, d, _ in top_rollouts(loaded_run, 1)] == list(enumerate(result.best_dtw))
+    for e, _, t in top_rollouts(loaded_run, 1):
+        np.testing.assert_array_equal(t.acts, result.surrogates[e].acts)
+    top2 = top_rollouts(loaded_run, 2)
+    history = result.state.history
+    for e in (0, 1):
+        mine = sorted(h["dtw"] for h in history if h["expert"] == e)
+        assert [d for i, d, _ in top2 if i == e] == mine[:2] and len(mine) == 2 - e
+    paths = write_surrogates(loaded_run, tmp_path, command="test", experts_source="test", top_k=2)
+    assert paths["hdf5"].name == "surrogate_top2.hdf5"
+    top2_data = datasets.load(paths["hdf5"])
+    assert len(top2_data.trajectories) == 3 and top2_data.metadata.extra["top_k"] == 2
+    assert len(datasets.load(paths["minari"]).trajectories) == 3
+    assert len(datasets.load(tmp_path / "surrogate.hdf5").trajectories) == 2  # untouched
+    for bad in (0, -1, 1.5):
+        with pytest.raises(ACILError, match="top_k must be a positive integer"):
+            top_rollouts(loaded_run, bad)
+    with pytest.raises(ACILError, match="no DTWIL checkpoint"):
+        load_result(tmp_path / "nothing")
 
 
 def test_resume_equals_uninterrupted(tmp_path):
