@@ -1,6 +1,6 @@
 """The surrogate dataset a finished DTWIL run held after its first N alignment episodes.
 
-Every rollout and its DTW are in the run's checkpoint (``rollouts.npz``, ``episodes.csv``), so
+Every rollout and its DTW are in the run's checkpoint (``rollouts.npz``, ``state.json``), so
 the lowest-DTW surrogate per expert over episodes ``0..N-1`` can be rebuilt without rerunning,
 e.g. to compare two runs at the same budget:
 
@@ -12,13 +12,13 @@ e.g. to compare two runs at the same budget:
 from __future__ import annotations
 
 import argparse
-import csv
 import json
+import math
 import shutil
 from pathlib import Path
 
-from surrogate.dtwil import DTWILConfig, DTWILResult, RunState, _trajs_from_arrays
-from surrogate.export import write_surrogates
+from surrogate.dtwil import DTWILResult, RunState, load_result
+from surrogate.export import top_rollouts, write_surrogates
 
 
 def main() -> None:
@@ -28,33 +28,29 @@ def main() -> None:
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     src = Path(args.run) / "dtwil"
-    rows = list(csv.DictReader(open(src / "episodes.csv")))[: args.episodes]
-    rollouts = _trajs_from_arrays(src / "rollouts.npz")
-    state = json.loads((src / "state.json").read_text())
-    best: dict[int, tuple[float, int]] = {}
-    for i, row in enumerate(rows):
-        e, d = int(row["expert"]), float(row["dtw"])
-        if e not in best or d < best[e][0]:
-            best[e] = (d, i)
-    surrogates = {e: rollouts[i] for e, (_, i) in best.items()}
+    full = load_result(src)
+    n = args.episodes
+    history = full.state.history[:n]
+    sliced = DTWILResult(surrogates={}, best_dtw=[], config=full.config,
+                         state=RunState(iteration=len(history), history=history,
+                                        env_steps=sum(int(h["steps"]) for h in history)),
+                         rollouts=full.rollouts[:n])
+    best = {e: (d, t) for e, d, t in top_rollouts(sliced, 1)}
+    sliced.surrogates = {e: t for e, (_, t) in best.items()}
+    sliced.best_dtw = [best[e][0] if e in best else math.inf for e in range(len(full.best_dtw))]
+    sliced.state.best_dtw = [None if math.isinf(d) else d for d in sliced.best_dtw]
     out = Path(args.out)
     (out / "dtwil").mkdir(parents=True, exist_ok=True)
-    steps = sum(int(r["steps"]) for r in rows)
-    n_experts = len(state["run"]["best_dtw"])
-    run = RunState(iteration=len(rows), env_steps=steps,
-                   best_dtw=[best[e][0] if e in best else None for e in range(n_experts)],
-                   history=state["run"]["history"][: len(rows)])
-    saved = dict(state, run={**state["run"], "iteration": run.iteration,
-                             "env_steps": run.env_steps, "best_dtw": run.best_dtw})
+    state = json.loads((src / "state.json").read_text())
+    saved = dict(state, run={**state["run"], "iteration": sliced.state.iteration,
+                             "env_steps": sliced.state.env_steps,
+                             "best_dtw": sliced.state.best_dtw})
     (out / "dtwil" / "state.json").write_text(json.dumps(saved, indent=1))
     shutil.copy(src / "episodes.csv", out / "dtwil" / "episodes_full.csv")
-    result = DTWILResult(surrogates=surrogates, best_dtw=run.best_dtw, state=run,
-                         config=DTWILConfig.from_dict(state["config"]))
-    paths = write_surrogates(result, out, command=f"scripts/dtwil_budget_slice.py --run "
-                             f"{args.run} --episodes {args.episodes}",
-                             experts_source="see the source run")
-    print(f"{len(surrogates)} surrogates from the first {len(rows)} episodes ({steps} env "
-          f"steps): {paths['hdf5']}")
+    paths = write_surrogates(sliced, out, command=f"scripts/dtwil_budget_slice.py --run "
+                             f"{args.run} --episodes {n}", experts_source="see the source run")
+    print(f"{len(best)} surrogates from the first {len(history)} episodes "
+          f"({sliced.state.env_steps} env steps): {paths['hdf5']}")
 
 
 if __name__ == "__main__":
