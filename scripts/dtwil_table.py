@@ -88,11 +88,14 @@ def _row_info(task: dict, root: Path) -> tuple[float, dict[str, float]]:
 
 def _surrogates_of(task: dict, root: Path, known: dict[str, float], runs: set[str],
                    success_rate: bool) -> dict[str, float]:
-    """``known`` plus, for each of ``runs`` not in it, the score of its surrogate file."""
+    """``known`` plus, for each of ``runs`` not in it, the score of its surrogate file (the run
+    itself, or a run folder's ``surrogate.hdf5``)."""
     out = dict(known)
     for run in sorted(runs - out.keys()):
         if run.endswith(".hdf5") and (root / run).is_file():
             out[run] = _surrogate_file_score(root / run, success_rate)
+        elif (root / run / "surrogate.hdf5").is_file():  # a committed run folder
+            out[run] = _surrogate_file_score(root / run / "surrogate.hdf5", success_rate)
     missing = runs - out.keys()
     if missing:
         raise DatasetError(f"{task['label']}: no dtwil_results.py file or surrogate file for "
