@@ -354,19 +354,15 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
             raise ACILError(f"the checkpoint in {out} was made with another config ("
                             + "; ".join(diffs) + "); resume with the same settings (e.g. "
                             "--planner KEY=VALUE) or use a new folder")
-        run = RunState(**saved["run"])
+        loaded = load_result(out)
+        run, surrogates, rollouts = loaded.state, loaded.surrogates, loaded.rollouts
         if config.budget < run.env_steps:
             raise ACILError(f"the checkpoint in {out} has already used {run.env_steps} env "
                             f"steps, more than --budget {config.budget}; resume with a budget "
                             f"of at least {run.env_steps} (it was {saved_budget})")
         if config.budget != saved_budget:
             log(f"budget changed from {saved_budget} to {config.budget} env steps")
-        run.best_dtw = [math.inf if v is None else v for v in run.best_dtw]
         _load_model_arrays(model, out / "model.npz")
-        if (out / "surrogates.npz").exists():
-            surrogates = _trajs_from_arrays(out / "surrogates.npz")
-        if (out / "rollouts.npz").exists():
-            rollouts = list(_trajs_from_arrays(out / "rollouts.npz").values())
         log(f"resumed at iteration {run.iteration}, {run.env_steps} env steps")
 
     metric_norm = metric_normalizer([t.obs for t in experts])
