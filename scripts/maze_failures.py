@@ -25,7 +25,8 @@ from surrogate.report import EVAL_SEED, _bc_policy
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="ACIL/Maze2d-MB-v0")
+    parser.add_argument("--task", default="ACIL/Maze2d-MB-v0",
+                        choices=["ACIL/Maze2d-MB-v0", "ACIL/Maze2d-MO-v0"])
     parser.add_argument("--data", nargs="+", required=True, help="dataset ids or .hdf5 paths")
     parser.add_argument("--bc-seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--bc-batches", type=int, default=10_000)
@@ -50,6 +51,7 @@ def main() -> None:
                   f"{steps.mean():.0f} (median {np.median(steps):.0f}); {len(failed)} failed, "
                   f"distance to the goal at the end {np.round(to_goal, 1).tolist()}, moved in "
                   f"the last 100 steps {np.round(moved, 2).tolist()}", flush=True)
+    env.close()
 
 
 if __name__ == "__main__":
