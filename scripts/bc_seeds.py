@@ -34,7 +34,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     settings = bc_settings(args)
-    record = settings_record(settings)
+    record = settings_record(settings, args.bc_batches)
     spec = get_task(args.task)
     experts = list(datasets.load(EXPERT_DATASETS[spec.base_id]).trajectories)
     normalizer = metric_normalizer([t.obs for t in experts])

@@ -37,7 +37,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     settings = bc_settings(args)
-    record = settings_record(settings)
+    record = settings_record(settings, args.bc_batches)
     run = Path(args.run)
     result = load_result(run)
     spec = get_task(result.config.task)

@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 EVAL_SEED = 10_000
+#: BC's gradient steps in the DTWIL table (both columns)
+DEFAULT_BC_BATCHES = 10_000
 
 
 def _bc_policy(env, demos, seed: int, n_batches: int, bc_kwargs: dict | None = None,
@@ -59,7 +61,7 @@ def add_bc_arguments(parser) -> None:
     """``--bc-seeds``, ``--bc-batches``, ``--bc KEY=VALUE``, ``--bc-ensemble``, ``--episodes``
     and ``--out`` of the BC scripts (read the BC settings back with :func:`bc_settings`)."""
     parser.add_argument("--bc-seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--bc-batches", type=int, default=10_000)
+    parser.add_argument("--bc-batches", type=int, default=DEFAULT_BC_BATCHES)
     parser.add_argument("--bc", action="append", metavar="KEY=VALUE",
                         help="a baselines.bc.BC setting, e.g. --bc obs_noise=0.1 (repeatable)")
     parser.add_argument("--bc-ensemble", type=int, default=1,
@@ -79,10 +81,13 @@ def package_versions() -> dict[str, str]:
     return {name: importlib.import_module(name).__version__ for name in RESULT_PACKAGES}
 
 
-def settings_record(settings: dict) -> dict:
-    """What a result row records of :func:`bc_settings`: ``bc`` and ``bc_ensemble`` where they
-    are not the defaults (so default rows keep their old keys), and the package versions."""
+def settings_record(settings: dict, n_batches: int = DEFAULT_BC_BATCHES) -> dict:
+    """What a result row records of :func:`bc_settings` and BC's ``n_batches``: ``bc``,
+    ``bc_ensemble`` and ``bc_batches`` where they are not the defaults (so default rows keep
+    their old keys), and the package versions."""
     out = {}
+    if int(n_batches) != DEFAULT_BC_BATCHES:
+        out["bc_batches"] = int(n_batches)
     if settings["bc_kwargs"]:
         out["bc"] = dict(settings["bc_kwargs"])
     if settings["ensemble"] != 1:
@@ -106,7 +111,8 @@ def surrogate_score(returns, success_rate: bool) -> float:
     return float(np.mean(returns > 0)) if success_rate else float(np.mean(returns))
 
 
-def evaluate_run(run_dir, experts, n_batches: int = 10_000, episodes: int = 50) -> dict:
+def evaluate_run(run_dir, experts, n_batches: int = DEFAULT_BC_BATCHES,
+                 episodes: int = 50) -> dict:
     """Scores of one DTWIL run folder (its seed is read from its checkpoint)."""
     import gymnasium as gym
 
