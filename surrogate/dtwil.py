@@ -111,7 +111,11 @@ PROFILES: dict[str, dict] = {
 #: horizon of 10 fails demo 0 and 30 reaches its goal; demo 1 takes 553 steps at horizon 30 and
 #: 477 at 50. With the learned ensemble (quick profile, 50K steps, seed 0) the surrogates reach
 #: the goal in 26 % / 63 % / 83 % of the demos at horizons 10 / 30 / 50
-#: (``docs/results/dtwil_history.md``).
+#: (``docs/results/dtwil_history.md``). Since the fifteenth session also smooth (beta 2) CEM
+#: samples, as Hopper: PETS' white noise averages out over a 50-step plan, so the surrogates
+#: drove softly (a fifth of their steps at the box) and timed out on long demos; with beta 2
+#: two thirds of their steps are at the box, they reach the goal more often and BC on them is
+#: ahead of projected BC on M+B (``docs/results/dtwil.md``, "Fifteenth session").
 #: Hopper: the setting of the best H+B and H+M runs (fifth and sixth sessions): 30 steps ahead,
 #: a termination penalty of 10 for plans predicted to fall, smooth (beta 2) CEM samples, and the
 #: DTW counting torso height and angle three times and each joint angle twice (the hopper falls
@@ -121,7 +125,7 @@ PROFILES: dict[str, dict] = {
 #: whole 1000 steps and the surrogates return about twice as much on H+B and H+M.
 HOPPER_POSITION_WEIGHTED: tuple[int, ...] = (0, 0, 0, 1, 1, 1, 2, 2, 3, 3, 4, 4, 5, 6, 7, 8, 9, 10)
 TASK_PLANNER_DEFAULTS: dict[str, dict] = {
-    "ACIL/Maze2d-v0": {"horizon": 50},
+    "ACIL/Maze2d-v0": {"horizon": 50, "noise_beta": 2.0},
     "ACIL/Hopper-v0": {
         "horizon": 30,
         "termination_penalty": 10.0,

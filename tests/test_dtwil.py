@@ -244,7 +244,8 @@ def test_termination_penalty_counts_states_from_the_first_predicted_termination(
 
 
 def test_task_planner_defaults_sit_between_the_profile_and_the_overrides():
-    assert make_config("M+B", "quick").planner.horizon == 50  # Maze2d: TASK_PLANNER_DEFAULTS
+    maze = make_config("M+B", "quick").planner  # Maze2d: TASK_PLANNER_DEFAULTS
+    assert (maze.horizon, maze.noise_beta) == (50, 2.0)  # noise_beta: fifteenth session
     assert make_config("M+B", "quick", planner={"horizon": 12}).planner.horizon == 12
     assert make_config("HC+B", "quick").planner.horizon == 10  # the profile's own value
     hopper = make_config("H+M", "medium").planner  # Hopper: the best H+B/H+M runs' setting
