@@ -20,7 +20,7 @@ import torch
 import acgym  # noqa: F401  (registers the tasks)
 import acgym.datasets as datasets
 from baselines.evaluation import evaluate_policy
-from surrogate.report import EVAL_SEED, _bc_policy
+from surrogate.report import DEFAULT_BC_BATCHES, EVAL_SEED, _bc_policy
 
 
 def main() -> None:
@@ -29,7 +29,7 @@ def main() -> None:
                         choices=["ACIL/Maze2d-MB-v0", "ACIL/Maze2d-MO-v0"])
     parser.add_argument("--data", nargs="+", required=True, help="dataset ids or .hdf5 paths")
     parser.add_argument("--bc-seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--bc-batches", type=int, default=10_000)
+    parser.add_argument("--bc-batches", type=int, default=DEFAULT_BC_BATCHES)
     parser.add_argument("--episodes", type=int, default=50)
     args = parser.parse_args()
     torch.set_num_threads(1)

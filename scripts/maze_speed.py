@@ -27,7 +27,7 @@ import torch
 import acgym.datasets as datasets
 from acgym.experts.maze_expert import MazeExpert
 from acgym.tasks import get_task
-from surrogate.report import EVAL_SEED, _bc_policy
+from surrogate.report import DEFAULT_BC_BATCHES, EVAL_SEED, _bc_policy
 
 #: an action entry within this of the bound counts as at the bound
 AT_BOUND = 1e-3
@@ -73,7 +73,7 @@ def main() -> None:
     parser.add_argument("--data", nargs="*", default=[])
     parser.add_argument("--runs", nargs="*", default=[])
     parser.add_argument("--bc-seeds", type=int, nargs="*", default=[])
-    parser.add_argument("--bc-batches", type=int, default=10_000)
+    parser.add_argument("--bc-batches", type=int, default=DEFAULT_BC_BATCHES)
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--projected-expert", action="store_true")
     parser.add_argument("--expert-episodes", type=int, default=50,
