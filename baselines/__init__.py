@@ -9,10 +9,11 @@
   projected interaction, then BC on the inferred actions, iterated;
 * :class:`~baselines.sail.SAIL` (PPO), :class:`~baselines.opolo.OPOLO` (TD3),
   :class:`~baselines.cfil.CFIL` (SAC; CFIL-s / CFIL-sa) and :class:`~baselines.difo.DIFO` (SAC):
-  the learning-from-observation baselines of ``docs/baselines_wave2.md``;
+  the learning-from-observation baselines of ``docs/baselines_lfo.md``;
 * :func:`~baselines.evaluation.evaluate_policy`: return / success rate, ``d_dtw`` and projection
   rate in the constrained (projecting) env;
-* :mod:`baselines.runner` and ``acil compare``: the resumable grid and the paper's table.
+* :data:`LEARNERS` (:mod:`baselines.registry`): method name -> learner, the one registry the
+  comparison runner and the command line use.
 
 Every learner trains in the task's constrained env (projection wrapper), respects an env-step
 cap (default 50K), evaluates periodically, keeps the best checkpoint (SB3 save/load) and logs to
@@ -37,9 +38,8 @@ _EXPORTS = {
     "AdversarialTrainer": "baselines.adversarial",
     "EvalResult": "baselines.evaluation",
     "evaluate_policy": "baselines.evaluation",
-    "CompareConfig": "baselines.runner",
-    "run_grid": "baselines.runner",
-    "write_report": "baselines.runner",
+    "LEARNERS": "baselines.registry",
+    "get_learner": "baselines.registry",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -18,7 +18,7 @@ import torch
 
 import acgym.datasets as datasets
 from acgym.tasks import get_task
-from surrogate.report import EVAL_SEED, _bc_policy
+from acil.dtwil_results import EVAL_SEED, _bc_policy
 
 
 def main() -> None:

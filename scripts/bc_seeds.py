@@ -22,8 +22,8 @@ import acgym.datasets as datasets
 from acgym.dtw import metric_normalizer
 from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
-from baselines.runner import EXPERT_DATASETS
-from surrogate.report import add_bc_arguments, bc_settings, bc_summary, settings_record
+from acil.compare import EXPERT_DATASETS
+from acil.dtwil_results import add_bc_arguments, bc_settings, bc_summary, settings_record
 
 
 def main() -> None:

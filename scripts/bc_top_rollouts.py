@@ -23,10 +23,10 @@ import acgym.datasets as datasets
 from acgym.dtw import metric_normalizer
 from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
-from baselines.runner import EXPERT_DATASETS
+from acil.compare import EXPERT_DATASETS
+from acil.dtwil_results import add_bc_arguments, bc_settings, bc_summary, settings_record
 from surrogate.dtwil import load_result
 from surrogate.export import top_rollouts
-from surrogate.report import add_bc_arguments, bc_settings, bc_summary, settings_record
 
 
 def main() -> None:

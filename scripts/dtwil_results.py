@@ -1,4 +1,4 @@
-"""Evaluate finished DTWIL runs and print the results row (see surrogate/report.py).
+"""Evaluate finished DTWIL runs and print the results row (see acil/dtwil_results.py).
 
     python scripts/dtwil_results.py --label M+B --runs runs/mb_quick_s0 runs/mb_quick_s1 \
         --experts acil/maze2d-expert-v0 --episodes 50 --out docs/results/mb_quick.json
@@ -15,7 +15,7 @@ import torch
 
 import acgym.datasets as datasets
 from acgym.io_utils import atomic_path
-from surrogate.report import TABLE_HEADER, evaluate_run, format_table
+from acil.dtwil_results import TABLE_HEADER, evaluate_run, format_table
 
 
 def main() -> None:

@@ -19,8 +19,8 @@ import torch
 
 import acgym  # noqa: F401  (registers the tasks)
 import acgym.datasets as datasets
+from acil.dtwil_results import DEFAULT_BC_BATCHES, EVAL_SEED, _bc_policy
 from baselines.evaluation import evaluate_policy
-from surrogate.report import DEFAULT_BC_BATCHES, EVAL_SEED, _bc_policy
 
 
 def main() -> None:

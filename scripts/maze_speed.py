@@ -27,7 +27,7 @@ import torch
 import acgym.datasets as datasets
 from acgym.experts.maze_expert import MazeExpert
 from acgym.tasks import get_task
-from surrogate.report import DEFAULT_BC_BATCHES, EVAL_SEED, _bc_policy
+from acil.dtwil_results import DEFAULT_BC_BATCHES, EVAL_SEED, _bc_policy
 
 #: an action entry within this of the bound counts as at the bound
 AT_BOUND = 1e-3

@@ -150,7 +150,7 @@ def test_obs_noise_errors(maze):
 
 
 def test_cli_passes_bc_settings_and_names_unknown_ones(tmp_path, capsys):
-    from acgym.cli import main
+    from acil.cli import main
 
     out = tmp_path / "bc.zip"
     base = ["bc", "--data", "acil/maze2d-expert-v0", "--task", "M+B", "--batches", "3",

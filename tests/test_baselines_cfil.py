@@ -12,9 +12,9 @@ import torch
 from stable_baselines3 import SAC
 
 import acgym.datasets as d
+from acil.compare import CompareConfig, RunSpec, execute_run
 from baselines.cfil import CFIL
 from baselines.flows import MADE, MAF
-from baselines.runner import CompareConfig, RunSpec, execute_run
 
 torch.set_num_threads(1)
 

@@ -12,9 +12,9 @@ import torch
 from stable_baselines3 import SAC
 
 import acgym.datasets as d
+from acil.compare import CompareConfig, RunSpec, execute_run
 from baselines.diffusion import ConditionalDDPM, cosine_alphas_cumprod
 from baselines.difo import DIFO
-from baselines.runner import CompareConfig, RunSpec, execute_run
 
 torch.set_num_threads(1)
 

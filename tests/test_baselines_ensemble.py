@@ -8,8 +8,8 @@ import pytest
 import torch
 
 import acgym.datasets as d
+from acil.dtwil_results import _bc_policy
 from baselines.ensemble import MeanActionEnsemble
-from surrogate.report import _bc_policy
 
 torch.set_num_threads(1)
 

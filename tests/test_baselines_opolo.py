@@ -13,8 +13,8 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 import acgym.datasets as d
+from acil.compare import CompareConfig, RunSpec, execute_run
 from baselines.opolo import OPOLO
-from baselines.runner import CompareConfig, RunSpec, execute_run
 
 torch.set_num_threads(1)
 

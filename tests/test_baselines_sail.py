@@ -11,7 +11,7 @@ import torch
 from stable_baselines3 import PPO
 
 import acgym.datasets as d
-from baselines.runner import CompareConfig, RunSpec, execute_run
+from acil.compare import CompareConfig, RunSpec, execute_run
 from baselines.sail import SAIL
 
 torch.set_num_threads(1)

@@ -264,7 +264,7 @@ def test_unknown_planner_settings_are_named():
 
 
 def test_cli_planner_overrides_parse_json_values():
-    from acgym.cli import _settings
+    from acil.settings import parse_settings as _settings
 
     assert _settings(["horizon=40", "termination_penalty=10", "objective=l2",
                       "state_indices=[0,1]"], "--planner") == {

@@ -1,4 +1,4 @@
-"""The simulator-as-model classes of ``scripts/oracle_alignment.py`` reproduce the real env."""
+"""surrogate.models.simulator: the simulator-as-model classes reproduce the real env."""
 
 import gymnasium as gym
 import numpy as np
@@ -9,8 +9,10 @@ import acgym  # noqa: F401
 
 
 @pytest.fixture(scope="module")
-def oracle(load_script):
-    return load_script("oracle_alignment")
+def oracle():
+    from surrogate.models import simulator
+
+    return simulator
 
 
 def _compare(env, model, steps=20, seed=0):

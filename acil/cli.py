@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 
 from acgym.errors import ACILError
+from acil.compare.cli import add_compare_parser
+from acil.settings import parse_settings
 
 
 def _cmd_tasks(args) -> int:
@@ -66,30 +68,13 @@ def _load_experts(source: str | None, task: str, n: int | None):
     return trajs[:n] if n else trajs
 
 
-def _settings(pairs, flag: str) -> dict:
-    """``["horizon=40", "termination_penalty=10"]`` -> ``{"horizon": 40, ...}`` (JSON values;
-    bare words stay strings)."""
-    out = {}
-    for pair in pairs or ():
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise ACILError(f"{flag} takes KEY=VALUE, got {pair!r}")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-        if isinstance(out[key], list):
-            out[key] = tuple(out[key])
-    return out
-
-
 def _cmd_surrogate(args) -> int:
     from surrogate.dtwil import generate_surrogates, make_config
     from surrogate.export import write_surrogates
 
     config = make_config(args.task, args.profile, budget=args.budget, seed=args.seed,
-                         device=args.device, planner=_settings(args.planner, "--planner"),
-                         model=_settings(args.model, "--model"))
+                         device=args.device, planner=parse_settings(args.planner, "--planner"),
+                         model=parse_settings(args.model, "--model"))
     experts = _load_experts(args.experts, args.task, args.n_experts)
     result = generate_surrogates(config, experts, Path(args.out) / "dtwil", resume=args.resume,
                                  max_iterations=args.max_iterations)
@@ -105,7 +90,7 @@ def _cmd_surrogate(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from surrogate.demo import run_demo
+    from acil.demo import run_demo
 
     run_demo(args.out, n_experts=args.n_experts, budget=args.budget, seed=args.seed,
              resume=not args.fresh)
@@ -126,7 +111,7 @@ def _cmd_bc(args) -> int:
 
     from baselines.bc import BC
 
-    settings = _settings(args.bc, "--bc")
+    settings = parse_settings(args.bc, "--bc")
     allowed = set(inspect.signature(BC).parameters) - {
         "observation_space", "action_space", "demonstrations", "seed", "device", "logger"}
     unknown = sorted(set(settings) - allowed)
@@ -142,7 +127,6 @@ def _cmd_bc(args) -> int:
 
 
 def _cmd_evaluate(args) -> int:
-    import json
 
     from baselines.bc import BC
     from baselines.evaluation import evaluate_policy
@@ -262,12 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=_cmd_export)
 
-    try:
-        from baselines.cli import add_compare_parser
-    except ImportError:  # the comparison runner is optional while baselines grow
-        pass
-    else:
-        add_compare_parser(sub)
+    add_compare_parser(sub)
     return parser
 
 

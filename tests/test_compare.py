@@ -1,4 +1,4 @@
-"""baselines.runner / baselines.cli: the grid resumes, the table renders from stored results,
+"""acil.compare / acil compare: the grid resumes, the table renders from stored results,
 missing surrogate data is reported clearly."""
 
 from __future__ import annotations
@@ -12,9 +12,18 @@ import torch
 
 import acgym.datasets as d
 from acgym.errors import ACILError, DatasetError
-from baselines import runner
-from baselines.cli import add_compare_parser
-from baselines.runner import CompareConfig, RunSpec, grid, render_table, run_grid, write_report
+from acil import compare as runner
+from acil.compare import (
+    CompareConfig,
+    RunSpec,
+    backends,
+    execute,
+    grid,
+    render_table,
+    run_grid,
+    write_report,
+)
+from acil.compare.cli import add_compare_parser
 
 torch.set_num_threads(1)
 
@@ -70,11 +79,11 @@ def test_runner_resumes(out, monkeypatch):
         assert (out / "runs/M-B/bc/original/seed0" / name).exists()
     # a restart runs nothing: every finished run is skipped, by the grid and by the run itself
     calls = []
-    monkeypatch.setattr(runner, "_train_bc", lambda *a: calls.append(a))
+    monkeypatch.setattr(execute, "_train_bc", lambda *a: calls.append(a))
     assert runner.execute_run(RunSpec("M+B", "bc", "original", 0), cfg)["status"] == "skipped"
     executed = []
     real_execute = runner.execute_run
-    monkeypatch.setattr(runner, "execute_run", lambda *a: executed.append(a) or real_execute(*a))
+    monkeypatch.setattr(backends, "execute_run", lambda *a: executed.append(a) or real_execute(*a))
     second = run_grid(cfg, progress=False)
     assert [s["status"] for s in second] == ["skipped", "skipped"]
     assert calls == [] and executed == []

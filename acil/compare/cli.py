@@ -1,6 +1,6 @@
 """``acil compare``: the baselines grid from the command line.
 
-``acgym.cli`` calls :func:`add_compare_parser` on its subparsers; the subcommand's ``func``
+``acil.cli`` calls :func:`add_compare_parser` on its subparsers; the subcommand's ``func``
 (:func:`cmd_compare`) takes the parsed args and returns an exit code (0: every run finished,
 1: some run failed; configuration errors raise ``ACILError``, which ``acil`` prints and turns
 into exit code 2).
@@ -82,8 +82,8 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def config_from_args(args: argparse.Namespace):
-    """The :class:`~baselines.runner.CompareConfig` of parsed ``compare`` args."""
-    from baselines.runner import CompareConfig
+    """The :class:`~acil.compare.CompareConfig` of parsed ``compare`` args."""
+    from acil.compare import CompareConfig
 
     if args.seeds < 1:
         raise ACILError(f"--seeds must be >= 1, got {args.seeds}")
@@ -102,7 +102,7 @@ def config_from_args(args: argparse.Namespace):
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """Run the grid (unless ``--table-only``) and write the report; returns the exit code."""
-    from baselines.runner import run_grid, write_report
+    from acil.compare import run_grid, write_report
 
     config = config_from_args(args)
     failed = 0

@@ -1,4 +1,4 @@
-"""Wall-clock cost of the wave-2 learners (docs/baselines_wave2.md, "Cost").
+"""Wall-clock cost of the learning-from-observation learners (docs/baselines_lfo.md, "Cost").
 
 For each task (M+B, H+B) and learner, with the defaults of a 50K run (evaluation off while
 timing): the warm-up (random steps and first model fits; SAIL: also its two frozen rollouts),
@@ -6,7 +6,7 @@ then ``LEARN_STEPS`` (default 1,500) env steps of full learning, then one 5-epis
 Prints one JSON line per learner: steady-state env steps/s, and the 50K time *extrapolated* as
 warm-up + (50K - warm-up steps) / rate + 10 evaluations.
 
-    OMP_NUM_THREADS=1 python benchmarks/wave2_cost.py [sail opolo cfil_s cfil_sa difo ...]
+    OMP_NUM_THREADS=1 python benchmarks/learner_cost.py [sail opolo cfil_s cfil_sa difo ...]
 """
 import json
 import os

@@ -6,7 +6,7 @@ expert demos and the run's surrogates) and ``scripts/bc_seeds.py`` (more BC seed
 prints, per column, every score (``--metric d_dtw``: every d_DTW), their mean ± std
 (population std, ``ddof=0``) and count:
 
-    python scripts/pool_scores.py docs/results/dtwil_hm7_beta2_posw_30k_s1.json \\
+    python -m acil.pooling docs/results/dtwil_hm7_beta2_posw_30k_s1.json \\
         docs/results/dtwil_hm7_s1_beta2_posw_30k_bc_seeds.json ...
 
 Every file must come from one BC setting (``bc_seeds.py``'s ``--bc`` / ``--bc-ensemble``,

@@ -99,9 +99,9 @@ def settings_record(settings: dict, n_batches: int = DEFAULT_BC_BATCHES) -> dict
 def bc_settings(args) -> dict:
     """The ``bc_kwargs`` and ``ensemble`` of :func:`bc_summary` from :func:`add_bc_arguments`'s
     parsed ``args`` (``--bc`` values parsed as JSON, as ``acil surrogate --planner``)."""
-    from acgym.cli import _settings
+    from acil.settings import parse_settings
 
-    return {"bc_kwargs": _settings(args.bc, "--bc"), "ensemble": args.bc_ensemble}
+    return {"bc_kwargs": parse_settings(args.bc, "--bc"), "ensemble": args.bc_ensemble}
 
 
 def surrogate_score(returns, success_rate: bool) -> float:

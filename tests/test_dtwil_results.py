@@ -1,10 +1,10 @@
-"""What the BC result scripts record with each row (surrogate.report)."""
+"""What the BC result scripts record with each row (acil.dtwil_results)."""
 
 import argparse
 
 import pytest
 
-from surrogate.report import (
+from acil.dtwil_results import (
     DEFAULT_BC_BATCHES,
     RESULT_PACKAGES,
     add_bc_arguments,

@@ -1,4 +1,4 @@
-"""``scripts/pool_scores.py``: pooling the DTWIL table's columns from result JSONs."""
+"""acil.pooling and acil.dtwil_table: pooling the DTWIL table's columns from result JSONs."""
 
 import json
 
@@ -9,8 +9,10 @@ from acgym.errors import DatasetError
 
 
 @pytest.fixture(scope="module")
-def pool_scores(load_script):
-    return load_script("pool_scores")
+def pool_scores():
+    from acil import pooling
+
+    return pooling
 
 
 def _write(path, content):
@@ -100,8 +102,10 @@ def test_dtwil_bc_seeds_filters_only_the_dtwil_column(pool_scores, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def dtwil_table(load_script):
-    return load_script("dtwil_table")
+def dtwil_table():
+    from acil import dtwil_table
+
+    return dtwil_table
 
 
 def test_dtwil_table_row_pools_scores_surrogates_and_d_dtw(dtwil_table, tmp_path):

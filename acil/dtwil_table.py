@@ -1,11 +1,11 @@
 """Print the DTWIL results table (markdown) from the committed result JSONs.
 
 One row per task, from a spec that names, per task, the result files to pool (outputs of
-``scripts/dtwil_results.py`` and ``scripts/bc_seeds.py``) exactly as ``scripts/pool_scores.py``
+``scripts/dtwil_results.py`` and ``scripts/bc_seeds.py``) exactly as ``python -m acil.pooling``
 takes them::
 
-    python scripts/dtwil_table.py docs/results/dtwil_table.json
-    python scripts/dtwil_table.py docs/results/dtwil_table.json --per-run H+M
+    python -m acil.dtwil_table docs/results/dtwil_table.json
+    python -m acil.dtwil_table docs/results/dtwil_table.json --per-run H+M
 
 The spec is a JSON object ``{"tasks": [{"label": "H+B", "setting": "...", "files": [...],
 "projected_from": [...], "dtwil_bc_seeds": [0, 1, 2], "info_from": [...]}, ...]}``; paths are
@@ -28,17 +28,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import pool_scores  # noqa: E402  (a sibling script, not a package)
+from acgym.errors import DatasetError
+from acil import pooling as pool_scores
 
-from acgym.errors import DatasetError  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[1]
+#: The checkout the table's file paths are relative to (the repository root).
+REPO = Path.cwd()
 
 
 def _fmt(value: float, small: bool, signed: bool = False) -> str:
@@ -74,7 +72,7 @@ def _runs_info(paths: list[Path]) -> tuple[float, dict[str, float]]:
 def _surrogate_file_score(path: Path, success_rate: bool) -> float:
     """The score of a surrogate dataset file as ``dtwil_results.py`` gives it."""
     import acgym.datasets as datasets
-    from surrogate.report import surrogate_score
+    from acil.dtwil_results import surrogate_score
 
     return surrogate_score(datasets.load(path).returns(), success_rate)
 
