@@ -138,6 +138,25 @@ def _cmd_evaluate(args) -> int:
     return 0
 
 
+def _cmd_reproduce(args) -> int:
+    from acil.protocol import load_protocol
+    from acil.reproduce.report import write_report
+    from acil.reproduce.run import main_exit_code, reproduce
+
+    protocol = load_protocol(args.protocol)
+    code = 0
+    if not args.report or args.run:
+        only = [item for value in args.only or () for item in value.split(",") if item]
+        statuses = reproduce(protocol, args.out, only=only or None, workers=args.workers,
+                             backend=args.backend, address=args.address, dry_run=args.plan)
+        code = main_exit_code(statuses) if not args.plan else 0
+    if args.report:
+        report = write_report(protocol, args.out, docs=args.docs, plots=not args.no_plots)
+        print(f"{report['done']} of {report['cells']} cells finished; wrote {report['md']} "
+              f"and {report['csv']}")
+    return code
+
+
 def get_task_id(task: str) -> str:
     from acgym.tasks import get_task
 
@@ -247,6 +266,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_export)
 
     add_compare_parser(sub)
+
+    p = sub.add_parser(
+        "reproduce", help="run a benchmark protocol's whole grid (resumable) and its report",
+        description="Plan the protocol's grid, show its estimated cost and run every "
+        "unfinished cell into --out: DTWIL surrogates first, then BC, then the learners. "
+        "Finished cells are checked against the protocol and skipped; DTWIL cells resume "
+        "from their checkpoints. --report renders the tables from the stored cells.")
+    p.add_argument("protocol", help="a shipped protocol (table1, smoke) or a .toml file")
+    p.add_argument("--out", required=True, help="output folder (resumed)")
+    p.add_argument("--only", action="append", metavar="NAMES", help="comma list of tasks, "
+                   "methods, data kinds or 'dtwil' selecting cells (repeatable), e.g. --only "
+                   "H+M,bc")
+    p.add_argument("--workers", type=int, default=1, help="cells run at once (local "
+                   "processes or Ray tasks), one torch thread each")
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start a "
+                   "local Ray or join RAY_ADDRESS)")
+    p.add_argument("--plan", action="store_true", help="only show the plan and its cost")
+    p.add_argument("--report", action="store_true", help="render the tables from the stored "
+                   "cells (without --run, nothing runs)")
+    p.add_argument("--run", action="store_true", help="with --report: run first")
+    p.add_argument("--docs", default="docs/results", help="folder of the report "
+                   "(<protocol>.md, <protocol>.csv, figures/)")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=_cmd_reproduce)
     return parser
 
 

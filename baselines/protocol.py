@@ -68,6 +68,9 @@ class EvalTracker:
         n_episodes: episodes per evaluation.
         seed: the learner's seed; evaluation episode ``k`` resets with
             ``seed + EVAL_SEED_OFFSET + k`` (the same states at every evaluation).
+        start_seed: when given, episode ``k`` resets with ``start_seed + k`` instead, whatever
+            the learner's seed (a protocol's fixed validation starts); settable later as the
+            :attr:`start_seed` attribute.
         log_dir: folder for ``evals.csv`` (None: not written).
         logger: SB3 logger for the ``eval/*`` keys (optional).
         save_best: called with the path ``log_dir/best_model.zip`` (or None without a folder)
@@ -79,7 +82,7 @@ class EvalTracker:
                  n_episodes: int = DEFAULT_EVAL_EPISODES, seed: int = 0,
                  log_dir: str | os.PathLike | None = None, logger: Logger | None = None,
                  save_best: Callable[[str | None], None] | None = None,
-                 deterministic: bool = True) -> None:
+                 deterministic: bool = True, start_seed: int | None = None) -> None:
         from acgym.dtw import metric_normalizer
         from baselines.evaluation import _expert_states
 
@@ -89,6 +92,7 @@ class EvalTracker:
         self.normalizer = None if self.experts is None else metric_normalizer(self.experts)
         self.n_episodes = int(n_episodes)
         self.seed = int(seed) + EVAL_SEED_OFFSET
+        self.start_seed = None if start_seed is None else int(start_seed)
         self.log_dir = None if log_dir is None else Path(log_dir)
         self.logger = logger
         self.save_best = save_best
@@ -110,7 +114,8 @@ class EvalTracker:
             The summary (:meth:`EvalResult.summary` plus ``step``) and whether it is the best so
             far (then ``save_best`` was called).
         """
-        result = evaluate_policy(policy, self.task, n_episodes=self.n_episodes, seed=self.seed,
+        seed = self.seed if self.start_seed is None else self.start_seed
+        result = evaluate_policy(policy, self.task, n_episodes=self.n_episodes, seed=seed,
                                  expert_trajectories=self.experts,
                                  deterministic=self.deterministic, normalizer=self.normalizer)
         self.last = result

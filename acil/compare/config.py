@@ -44,8 +44,14 @@ class CompareConfig:
         eval_every: env steps between periodic evaluations (online learners).
         eval_episodes: episodes per periodic evaluation.
         final_episodes: episodes of the final evaluation of the best checkpoint.
-        bc_epochs: BC epochs (BC and DTWIL).
-        bc_eval_every: BC epochs between periodic evaluations.
+        bc_epochs: BC epochs (BC and DTWIL), unless ``bc_batches`` is given.
+        bc_eval_every: BC epochs between periodic evaluations (with ``bc_batches``: gradient
+            steps between them).
+        bc_batches: BC gradient steps (None: ``bc_epochs`` epochs).
+        validation_seed: periodic-evaluation episode ``k`` resets with ``validation_seed + k``
+            for every method and seed (None: ``seed + EVAL_SEED_OFFSET + k``, per learner seed).
+        test_seed: final-evaluation episode ``k`` resets with ``test_seed + k`` (None:
+            ``FINAL_SEED_OFFSET + 1000 * seed + k``).
         generator: ``"ppo"`` or ``"sac"`` (GAIL, GAIfO, AIRL).
         experts: task label -> expert dataset (id or path), overriding
             :data:`EXPERT_DATASETS`.
@@ -69,6 +75,9 @@ class CompareConfig:
     final_episodes: int = 20
     bc_epochs: int = 50
     bc_eval_every: int = 5
+    bc_batches: int | None = None
+    validation_seed: int | None = None
+    test_seed: int | None = None
     generator: str = "ppo"
     experts: Mapping[str, str] = field(default_factory=dict)
     surrogates: Mapping[str, str] = field(default_factory=dict)

@@ -39,17 +39,23 @@ def _train_bc(spec: RunSpec, config: CompareConfig, train, experts, run_dir: Pat
     bc = BC(train.observation_space, train.action_space, train, seed=spec.seed, logger=logger,
             **kwargs)
     tracker = EvalTracker(spec.task, experts, n_episodes=config.eval_episodes, seed=spec.seed,
-                          log_dir=run_dir, logger=logger, save_best=bc.save)
+                          log_dir=run_dir, logger=logger, save_best=bc.save,
+                          start_seed=config.validation_seed)
+    by_batches = config.bc_batches is not None
+    total = config.bc_batches if by_batches else config.bc_epochs
     done = 0
-    while done < config.bc_epochs:
-        n = min(config.bc_eval_every, config.bc_epochs - done)
-        bc.train(n_epochs=n, log_every=10**9)
+    while done < total:
+        n = min(config.bc_eval_every, total - done)
+        if by_batches:
+            bc.train(n_batches=n, log_every=10**9)
+        else:
+            bc.train(n_epochs=n, log_every=10**9)
         done += n
         tracker.evaluate(bc.policy, done)
         logger.dump(bc.n_batches_trained)
     bc.save(run_dir / "final_model.zip")
     logger.close()
-    return {"env_steps": 0, "epochs": done, "tracker": tracker,
+    return {"env_steps": 0, "epochs" if not by_batches else "batches": done, "tracker": tracker,
             "load": lambda p: BC.load_policy(p, device="cpu")}
 
 
@@ -70,6 +76,8 @@ def _train_online(spec: RunSpec, config: CompareConfig, train, experts, run_dir:
         kwargs.setdefault("gen_algo", config.generator)
     cls = entry.cls
     learner = cls(spec.task, train, **common, **kwargs)
+    if config.validation_seed is not None:
+        learner.tracker.start_seed = int(config.validation_seed)
     if spec.method == "bco":
         load = lambda p: BC.load_policy(p, device="cpu")  # noqa: E731
     elif spec.method in ("gail", "gaifo", "airl"):
@@ -82,8 +90,11 @@ def _train_online(spec: RunSpec, config: CompareConfig, train, experts, run_dir:
     return {"env_steps": int(learner.env_steps), "tracker": learner.tracker, "load": load}
 
 
-def execute_run(spec: RunSpec, config: CompareConfig) -> dict[str, Any]:
+def execute_run(spec: RunSpec, config: CompareConfig,
+                extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train one run, evaluate its best checkpoint, write ``result.json``; skip if present.
+
+    ``extra`` is merged into ``result.json`` (e.g. a protocol's provenance).
 
     Returns:
         ``{"status": "done" | "skipped" | "failed", "folder": ..., "error": ...}``.
@@ -108,8 +119,10 @@ def execute_run(spec: RunSpec, config: CompareConfig) -> dict[str, Any]:
         out = trainer(spec, config, train, experts, run_dir)
         tracker = out["tracker"]
         policy = out["load"](str(run_dir / "best_model.zip"))
+        final_seed = (FINAL_SEED_OFFSET + 1000 * spec.seed if config.test_seed is None
+                      else int(config.test_seed))
         final = evaluate_policy(policy, spec.task, n_episodes=config.final_episodes,
-                                seed=FINAL_SEED_OFFSET + 1000 * spec.seed,
+                                seed=final_seed,
                                 expert_trajectories=experts, normalizer=tracker.normalizer)
         payload = {
             "spec": asdict(spec),
@@ -127,7 +140,9 @@ def execute_run(spec: RunSpec, config: CompareConfig) -> dict[str, Any]:
                                   else final.successes.tolist(),
                                   "d_dtw": None if final.d_dtw is None else final.d_dtw.tolist(),
                                   "lengths": final.lengths.tolist()},
+            "final_seed": final_seed,
             "wall_time_s": time.time() - t0,
+            **(extra or {}),
         }
         _write_json_atomic(result_path, payload)
         return {"status": "done", "folder": str(run_dir)}

@@ -1,0 +1,381 @@
+"""Running a protocol's grid: plan, show the cost, run the cells stage by stage, resume.
+
+Stages run in order (DTWIL surrogates, then BC, then the other learners); within a stage the
+cells run in a local process pool (``workers``) or on a Ray cluster. A finished cell is
+skipped, after its provenance is checked against the protocol; an unfinished DTWIL cell
+resumes from its checkpoint; a failed cell leaves ``error.txt`` and is retried on the next
+call; a cell whose input failed is reported as blocked.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import statistics
+import sys
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from acgym.errors import ACILError
+from acgym.io_utils import atomic_path
+from acil.protocol import Protocol, check_held_out, load_protocol
+from acil.reproduce.cells import (
+    RESULT_FILE,
+    STAGES,
+    Cell,
+    ProtocolMismatchError,
+    cell_settings,
+    check_stored,
+    compare_config,
+    data_record,
+    load_stored,
+    plan,
+    provenance,
+)
+
+PROTOCOL_COPY = "protocol.toml"
+BACKENDS = ("local", "ray")
+
+
+# ---------------------------------------------------------------------- the output folder
+def prepare_out(protocol: Protocol, out: str | os.PathLike) -> Path:
+    """Create ``out`` (or reuse it) for ``protocol``; keep a copy of the protocol file in it.
+
+    Raises:
+        ProtocolMismatchError: ``out`` was made for another protocol version.
+    """
+    out = Path(out)
+    copy = out / PROTOCOL_COPY
+    if copy.exists():
+        stored = load_protocol(copy)
+        if stored.version != protocol.version:
+            raise ProtocolMismatchError(
+                f"{out} holds cells of protocol {stored.version}, not {protocol.version}; "
+                "results of two versions never pool: use another --out folder")
+        if stored.sha256 != protocol.sha256:
+            raise ProtocolMismatchError(
+                f"{out} was made with another {protocol.version} file ({copy} differs from "
+                f"{protocol.path}); a changed protocol is a new version: bump `version` and "
+                "use another --out folder")
+        return out
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(copy) as tmp:
+        Path(tmp).write_bytes(protocol.path.read_bytes())
+    return out
+
+
+def check_cells(protocol: Protocol, out: Path, cells: Sequence[Cell]) -> dict[Cell, dict]:
+    """The finished cells among ``cells`` (cell -> stored result), each checked against the
+    protocol before anything runs.
+
+    Raises:
+        ProtocolMismatchError: a stored cell of another version or other settings.
+    """
+    done = {}
+    for cell in cells:
+        stored = load_stored(out, cell)
+        if stored is not None:
+            check_stored(protocol, cell, stored)
+            done[cell] = stored
+    return done
+
+
+# ---------------------------------------------------------------------- one cell
+def _expert_source(task: str) -> str:
+    import acgym
+    from acil.compare import EXPERT_DATASETS
+
+    return EXPERT_DATASETS[acgym.get_task(task).base_id]
+
+
+def _write_result(path: Path, payload: dict) -> None:
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(json.dumps(payload, indent=1, default=float))
+
+
+def run_dtwil_cell(protocol: Protocol, cell: Cell, out: Path, progress: bool = False) -> dict:
+    """DTWIL's surrogate generation for ``cell`` (resumed from its checkpoint when there is
+    one), then ``surrogate.hdf5`` and ``result.json``."""
+    import numpy as np
+
+    import acgym
+    import acgym.datasets as datasets
+    from acil.dtwil_results import surrogate_score
+    from surrogate.dtwil import generate_surrogates
+    from surrogate.export import write_surrogates
+
+    folder = out / cell.folder
+    config = protocol.dtwil_config(cell.task, cell.seed)
+    source = _expert_source(cell.task)
+    experts = list(datasets.load(source).trajectories)
+    checkpoint = folder / "dtwil"
+    result = generate_surrogates(config, experts, checkpoint,
+                                 resume=(checkpoint / "state.json").exists(), progress=progress,
+                                 log=lambda *a: None)
+    write_surrogates(result, folder, command=f"acil reproduce {protocol.path.name} --only "
+                     f"{cell.task} dtwil", experts_source=source)
+    history = result.state.history
+    wall = float(sum(h["fit_seconds"] + h["align_seconds"] for h in history))
+    maze = acgym.get_task(cell.task).base_id == "ACIL/Maze2d-v0"
+    returns = [float(np.sum(t.rews)) for t in result.surrogates.values()]
+    finite = [d for d in result.best_dtw if math.isfinite(d)]
+    payload = {
+        "cell": {"kind": "dtwil", "task": cell.task, "seed": cell.seed},
+        "env_steps": int(result.state.env_steps), "iterations": int(result.state.iteration),
+        "n_demos": len(experts), "n_surrogates": len(result.surrogates),
+        "surrogate_score": surrogate_score(returns, success_rate=maze) if returns else None,
+        "surrogate_return_mean": float(np.mean(returns)) if returns else None,
+        "best_dtw_mean": float(np.mean(finite)) if finite else None,
+        "episode_lengths": [int(h["steps"]) for h in history],
+        "wall_time_s": wall,
+        "provenance": provenance(protocol, cell, cell_settings(protocol, cell),
+                                 [data_record(source, out)], wall_s=wall),
+    }
+    _write_result(folder / RESULT_FILE, payload)
+    return payload
+
+
+def run_learner_cell(protocol: Protocol, cell: Cell, out: Path) -> dict:
+    """One learner cell through the comparison grid's :func:`~acil.compare.execute_run`, with
+    the protocol's provenance in its ``result.json``."""
+    from acil.compare import RunSpec, execute_run
+
+    config = compare_config(protocol, cell, out)
+    data = [data_record(_expert_source(cell.task), out)]
+    if cell.data == "surrogate":
+        data.append(data_record(config.surrogates[cell.task], out))
+    record = provenance(protocol, cell, cell_settings(protocol, cell), data)
+    status = execute_run(RunSpec(cell.task, cell.method, cell.data, cell.seed), config,
+                         extra={"provenance": record})
+    if status["status"] == "failed":
+        raise ACILError(status.get("error", "failed"))
+    path = out / cell.folder / RESULT_FILE
+    payload = json.loads(path.read_text())
+    payload["provenance"]["wall_s"] = payload.get("wall_time_s")
+    _write_result(path, payload)
+    return payload
+
+
+def execute_cell(protocol_path: str, cell: Cell, out: str, progress: bool = False) -> dict:
+    """Run one cell in this process (the unit the pool and Ray run); returns a status dict
+    ``{"cell", "status": "done" | "failed", "error", "wall_s"}``. Uses one torch thread."""
+    import torch
+
+    torch.set_num_threads(1)
+    protocol = load_protocol(protocol_path)
+    out_path = Path(out)
+    folder = out_path / cell.folder
+    folder.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    try:
+        if cell.kind == "dtwil":
+            run_dtwil_cell(protocol, cell, out_path, progress=progress)
+        else:
+            run_learner_cell(protocol, cell, out_path)
+        (folder / "error.txt").unlink(missing_ok=True)
+        return {"cell": cell, "status": "done", "wall_s": time.time() - t0}
+    except Exception as exc:  # noqa: BLE001 - one failed cell must not stop the grid
+        (folder / "error.txt").write_text(traceback.format_exc())
+        return {"cell": cell, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                "wall_s": time.time() - t0}
+
+
+# ---------------------------------------------------------------------- cost estimates
+def _recorded_costs() -> dict[str, dict[str, float]]:
+    from acil.protocol import tomllib
+
+    return tomllib.loads((Path(__file__).resolve().parents[1] / "costs.toml").read_text())
+
+
+def estimate_minutes(protocol: Protocol, cell: Cell, finished: dict[Cell, dict]) -> float | None:
+    """Expected wall clock of ``cell`` (minutes): the median of finished cells of the same
+    task, method and data in this output folder, else of the same method on the same env
+    family, else the recorded cost (``acil/costs.toml``) scaled to the protocol's
+    budget; None when nothing is known (Wipe before its first cell)."""
+    def same(other: Cell, family_only: bool) -> bool:
+        if other.kind != cell.kind or other.method != cell.method or other.data != cell.data:
+            return False
+        if family_only:
+            return protocol.family(other.task) == protocol.family(cell.task)
+        return other.task == cell.task
+
+    for family_only in (False, True):
+        walls = [r.get("wall_time_s") for c, r in finished.items() if same(c, family_only)]
+        walls = [w for w in walls if w is not None]
+        if walls:
+            return statistics.median(walls) / 60
+    costs = _recorded_costs()
+    if protocol.family(cell.task) == "wipe":
+        return None
+    if cell.kind == "dtwil":
+        minutes = costs.get("dtwil", {}).get(cell.task)
+        return None if minutes is None else minutes * protocol.env_steps / 50_000
+    minutes = costs.get("learners", {}).get(cell.method)
+    if minutes is None:
+        return None
+    scale = protocol.bc_batches / 10_000 if cell.method == "bc" else protocol.env_steps / 50_000
+    return minutes * scale
+
+
+def format_minutes(minutes: float | None) -> str:
+    """``"3 h 20 min"``, ``"12 min"``, ``"40 s"`` or ``"?"``."""
+    if minutes is None:
+        return "?"
+    if minutes < 1:
+        return f"{minutes * 60:.0f} s"
+    if minutes < 60:
+        return f"{minutes:.0f} min"
+    return f"{int(minutes // 60)} h {minutes % 60:.0f} min"
+
+
+def plan_table(protocol: Protocol, cells: Sequence[Cell], finished: dict[Cell, dict],
+               workers: int) -> str:
+    """The grid's plan, one line per stage and method: cells, finished, estimated cost."""
+    rows: dict[tuple[str, str], list[Cell]] = {}
+    for cell in cells:
+        key = (cell.stage, "DTWIL surrogates" if cell.kind == "dtwil"
+               else f"{cell.method} on {cell.data}")
+        rows.setdefault(key, []).append(cell)
+    lines = [f"protocol {protocol.version} ({protocol.path.name}): {len(cells)} cells, "
+             f"{len(finished)} finished",
+             f"  {'stage':9s} {'what':28s} {'cells':>5s} {'done':>5s} {'estimated':>12s}"]
+    total, unknown = 0.0, 0
+    for (stage, what), group in rows.items():
+        todo = [c for c in group if c not in finished]
+        est = [estimate_minutes(protocol, c, finished) for c in todo]
+        known = sum(e for e in est if e is not None)
+        unknown += sum(e is None for e in est)
+        total += known
+        shown = format_minutes(known) + (" + ?" if any(e is None for e in est) else "")
+        lines.append(f"  {stage:9s} {what:28s} {len(group):5d} {len(group) - len(todo):5d} "
+                     f"{shown:>12s}")
+    lines.append(f"  to run: {format_minutes(total)} of one core"
+                 + (f" plus {unknown} cell(s) of unknown cost" if unknown else "")
+                 + f"; about {format_minutes(total / max(1, workers))} wall clock on "
+                 f"{workers} worker(s)")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- the grid
+def _run_local(protocol: Protocol, todo: list[Cell], out: Path, workers: int,
+               on_done: Callable[[dict], None]) -> None:
+    if workers == 1 or len(todo) == 1:
+        for cell in todo:
+            on_done(execute_cell(str(protocol.path), cell, str(out)))
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)),
+                             mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(execute_cell, str(protocol.path), c, str(out)) for c in todo]
+        for future in as_completed(futures):
+            on_done(future.result())
+
+
+def _run_ray(protocol: Protocol, todo: list[Cell], out: Path, address: str | None,
+             on_done: Callable[[dict], None]) -> None:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ACILError("--backend ray needs Ray, which is not installed; pip install "
+                        "'acil[ray]' (or 'ray>=2.9'), or use the default local backend") from exc
+    if not ray.is_initialized():
+        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    remote = ray.remote(num_cpus=1)(execute_cell)
+    pending = {remote.remote(str(protocol.path), c, str(out)): c for c in todo}
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        for ref in ready:
+            pending.pop(ref)
+            on_done(ray.get(ref))
+
+
+def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] | None = None,
+              workers: int = 1, backend: str = "local", address: str | None = None,
+              dry_run: bool = False, log: Callable[[str], None] = print) -> list[dict]:
+    """Run every unfinished cell of ``protocol`` (or those ``only`` selects) into ``out``.
+
+    Everything that can be checked is checked before any cell runs: the protocol, the output
+    folder's protocol, every finished cell's provenance, the held-out starts against the demos'
+    reset seeds.
+
+    Returns:
+        One status dict per cell in plan order (``status``: ``done``, ``skipped``,
+        ``failed`` or ``blocked``).
+
+    Raises:
+        ProtocolError, ProtocolMismatchError, ACILError: bad input, before any work.
+    """
+    import acgym.datasets as datasets
+
+    if isinstance(protocol, str):
+        protocol = load_protocol(protocol)
+    if backend not in BACKENDS:
+        raise ACILError(f"unknown backend {backend!r}; use {' or '.join(BACKENDS)}")
+    if int(workers) < 1:
+        raise ACILError(f"--workers must be >= 1, got {workers}")
+    cells = plan(protocol, only)
+    if not cells:
+        raise ACILError("--only selects no cell of protocol " + protocol.version)
+    for task in dict.fromkeys(c.task for c in cells):
+        demos = datasets.load(_expert_source(task)).trajectories
+        check_held_out(protocol, task, [t.seed for t in demos])
+    out = Path(out)
+    if not dry_run or (out / PROTOCOL_COPY).exists():
+        prepare_out(protocol, out)  # with an existing copy: only checks it
+    finished = check_cells(protocol, out, cells)
+    log(plan_table(protocol, cells, finished, workers))
+    statuses = {c: {"cell": c, "status": "skipped"} for c in finished}
+    if dry_run:
+        return [statuses.get(c, {"cell": c, "status": "planned"}) for c in cells]
+    t_start = time.time()
+    remaining = {c: estimate_minutes(protocol, c, finished) for c in cells if c not in finished}
+
+    def on_done(status: dict) -> None:
+        cell = status["cell"]
+        statuses[cell] = status
+        if status["status"] == "done":
+            finished[cell] = load_stored(out, cell) or {}
+        remaining.pop(cell, None)
+        left = sum(v for v in remaining.values() if v is not None) / max(1, workers)
+        n_done = sum(s["status"] in ("done", "skipped") for s in statuses.values())
+        line = (f"[{n_done}/{len(cells)}] {status['status']}: {cell.name} "
+                f"({format_minutes(status.get('wall_s', 0) / 60)}); elapsed "
+                f"{format_minutes((time.time() - t_start) / 60)}, ETA "
+                f"{format_minutes(left)}")
+        if status["status"] == "failed":
+            line += f"\n    {status.get('error')} (see {out / cell.folder / 'error.txt'})"
+        log(line)
+
+    for stage in STAGES:
+        todo = []
+        for cell in cells:
+            if cell.stage != stage or cell in statuses:
+                continue
+            need = cell.needs()
+            if need is not None and need not in finished:
+                statuses[cell] = {"cell": cell, "status": "blocked",
+                                  "error": f"needs {need.name}, which has not finished"}
+                remaining.pop(cell, None)
+                continue
+            todo.append(cell)
+        if not todo:
+            continue
+        if backend == "ray":
+            _run_ray(protocol, todo, out, address, on_done)
+        else:
+            _run_local(protocol, todo, out, workers, on_done)
+    return [statuses[c] for c in cells]
+
+
+def main_exit_code(statuses: list[dict]) -> int:
+    """0 when every cell finished (now or before), else 1."""
+    return 0 if all(s["status"] in ("done", "skipped") for s in statuses) else 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("use `acil reproduce`")

@@ -1,0 +1,174 @@
+"""acil reproduce: the plan, cost estimates, a tiny grid end to end, resume, refusal of cells of
+another protocol, the report, and the command line's one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from acil.protocol import load_protocol
+from acil.reproduce import Cell, ProtocolMismatchError, estimate_minutes, plan, reproduce
+from acil.reproduce import run as run_module
+from acil.reproduce.report import write_report
+from acil.stats import bootstrap_mean_difference
+
+TINY = """
+version = "tiny-v1"
+title = "test grid"
+tasks = ["M+B"]
+methods = ["bc", "gaifo"]
+data = ["original", "surrogate"]
+seeds = [0]
+[budget]
+env_steps = 150
+bc_batches = 20
+[evaluation]
+validation_seed = 1_000_000
+validation_episodes = 1
+test_seed = 2_000_000
+test_episodes = 2
+eval_every = 100
+bc_eval_every = 10
+[learners.gaifo]
+gen_algo = "ppo"
+gen_kwargs = { n_steps = 64, batch_size = 32, n_epochs = 1 }
+demo_batch_size = 32
+[dtwil.maze2d]
+profile = "quick"
+planner = { horizon = 3, population = 8, elites = 2, cem_iterations = 1 }
+model = { ensemble_size = 2, hidden = 8, n_layers = 1, epochs = 1 }
+reductions = ["tiny"]
+"""
+
+
+def test_table1_plan_is_breadth_first_and_filters():
+    p = load_protocol("table1")
+    cells = plan(p)
+    assert len(cells) == 8 * 3 + 8 * 10 * 2 * 3
+    dtwil = [c for c in cells if c.kind == "dtwil"]
+    assert [c.seed for c in dtwil[:8]] == [0] * 8, "every task at seed 0 before seed 1"
+    stages = [c.stage for c in cells]
+    assert stages == sorted(stages, key=["dtwil", "bc", "learners"].index)
+    only = plan(p, ["H+M", "bc"])
+    assert {(c.kind, c.method, c.data) for c in only} == {
+        ("dtwil", None, None), ("learner", "bc", "original"), ("learner", "bc", "surrogate")}
+    assert all(c.task == "H+M" for c in only) and len(only) == 9
+    assert {c.kind for c in plan(p, ["dtwil"])} == {"dtwil"}
+    assert not [c for c in plan(p, ["original"]) if c.kind == "dtwil"]
+
+
+def test_estimates_come_from_the_records_or_finished_cells():
+    p = load_protocol("table1")
+    assert estimate_minutes(p, Cell("dtwil", "M+B", 0), {}) == 90
+    assert estimate_minutes(p, Cell("dtwil", "W+B", 0), {}) is None  # never measured
+    cell = Cell("learner", "H+B", 0, "gail", "original")
+    assert estimate_minutes(p, cell, {}) == 4
+    finished = {Cell("learner", "H+M", 1, "gail", "original"): {"wall_time_s": 600.0}}
+    assert estimate_minutes(p, cell, finished) == 10  # same method on the same env family
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory):
+    root = tmp_path_factory.mktemp("reproduce")
+    path = root / "tiny.toml"
+    path.write_text(TINY)
+    out = root / "out"
+    statuses = reproduce(str(path), out, workers=1, log=lambda *_: None)
+    return path, out, statuses
+
+
+def test_a_tiny_grid_runs_end_to_end_with_provenance(grid):
+    path, out, statuses = grid
+    assert [s["status"] for s in statuses] == ["done"] * 5, statuses
+    dtwil = json.loads((out / "dtwil/M-B/seed0/result.json").read_text())
+    assert (out / "dtwil/M-B/seed0/surrogate.hdf5").exists() and dtwil["env_steps"] == 150
+    result = json.loads((out / "runs/M-B/gaifo/surrogate/seed0/result.json").read_text())
+    prov = result["provenance"]
+    assert prov["protocol"] == "tiny-v1" and len(prov["protocol_sha256"]) == 64
+    assert prov["settings"]["learner"]["validation_seed"] == 1_000_000
+    assert [d["source"] for d in prov["data"]] == ["acil/maze2d-expert-v0",
+                                                   "dtwil/M-B/seed0/surrogate.hdf5"]
+    assert all(len(d["sha256"]) == 64 for d in prov["data"])
+    assert prov["packages"]["torch"] and "commit" in prov["git"] and prov["wall_s"] > 0
+    assert result["final_seed"] == 2_000_000 and result["final"]["n_episodes"] == 2
+    bc = json.loads((out / "runs/M-B/bc/original/seed0/result.json").read_text())
+    assert bc["best_step"] in (10, 20)  # chosen on the validation starts, in gradient steps
+
+
+def test_a_finished_grid_is_skipped(grid, monkeypatch):
+    path, out, _ = grid
+    monkeypatch.setattr(run_module, "execute_cell", lambda *a, **k: pytest.fail("ran again"))
+    assert {s["status"] for s in reproduce(str(path), out, log=lambda *_: None)} == {"skipped"}
+
+
+def test_cells_of_another_protocol_are_refused(grid, tmp_path):
+    path, out, _ = grid
+    other = tmp_path / "tiny.toml"
+    other.write_text(TINY.replace("tiny-v1", "tiny-v2"))
+    with pytest.raises(ProtocolMismatchError, match="not tiny-v2"):
+        reproduce(str(other), out, log=lambda *_: None)
+    edited = tmp_path / "edited.toml"
+    edited.write_text(TINY.replace("bc_batches = 20", "bc_batches = 30"))
+    with pytest.raises(ProtocolMismatchError, match="another tiny-v1 file"):
+        reproduce(str(edited), out, log=lambda *_: None)
+
+
+def test_a_changed_setting_of_a_stored_cell_is_refused(grid, tmp_path):
+    import shutil
+
+    path, out, _ = grid
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    result = copy / "runs/M-B/bc/original/seed0/result.json"
+    payload = json.loads(result.read_text())
+    payload["provenance"]["settings"]["learner"]["bc_batches"] = 99
+    result.write_text(json.dumps(payload))
+    with pytest.raises(ProtocolMismatchError, match="bc_batches: stored 99, now 20"):
+        reproduce(str(path), copy, log=lambda *_: None)
+
+
+def test_the_report_renders_the_tables(grid, tmp_path):
+    path, out, _ = grid
+    report = write_report(load_protocol(str(path)), out, docs=tmp_path / "docs")
+    md = (tmp_path / "docs/tiny.md").read_text()
+    assert report["done"] == 5 == report["cells"]
+    for heading in ("## Table 1: score", "Projected BC against DTWIL+BC", "with and without",
+                    "The surrogate demonstrations", "Wall clock"):
+        assert heading in md
+    assert "| **DTWIL+BC** |" in md and "0.77 ± 0.04" in md  # the paper's number beside
+    rows = (tmp_path / "docs/tiny.csv").read_text().splitlines()
+    assert rows[0].startswith("task,method,data,seed,score,d_dtw,env_steps,wall_s")
+    assert len(rows) == 1 + 5
+
+
+def test_cli_errors_are_one_line_with_exit_2(capsys, tmp_path):
+    from acil.cli import main
+
+    assert main(["reproduce", "table9", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "shipped protocols" in err
+    assert main(["reproduce", "smoke", "--out", str(tmp_path), "--only", "Q+Z"]) == 2
+    assert "not a task, method or data kind" in capsys.readouterr().err
+    assert main(["reproduce", "smoke", "--out", str(tmp_path), "--workers", "0"]) == 2
+
+
+def test_plan_only_runs_nothing(tmp_path, capsys):
+    from acil.cli import main
+
+    assert main(["reproduce", "table1", "--out", str(tmp_path / "t"), "--plan"]) == 0
+    out = capsys.readouterr().out
+    assert "504 cells" in out and "unknown cost" in out
+    assert not (tmp_path / "t").exists()
+
+
+def test_bootstrap_interval_of_a_difference():
+    d, lo, hi = bootstrap_mean_difference([3.0, 4.0, 5.0], [1.0, 1.5, 2.0], seed=0)
+    assert d == pytest.approx(2.5) and lo < d < hi and lo > 0
+    assert bootstrap_mean_difference([1.0, 1.0], [0.0, 0.0]) == (1.0, 1.0, 1.0)
+    again = bootstrap_mean_difference([3.0, 4.0, 5.0], [1.0, 1.5, 2.0], seed=0)
+    assert again == (d, lo, hi)
+    from acgym.errors import ACILError
+
+    with pytest.raises(ACILError, match=">= 2 values"):
+        bootstrap_mean_difference([1.0], [2.0, 3.0])
