@@ -46,10 +46,18 @@ def test_table1_plan_is_breadth_first_and_filters():
     p = load_protocol("table1")
     cells = plan(p)
     assert len(cells) == 8 * 3 + 8 * 10 * 2 * 3
-    dtwil = [c for c in cells if c.kind == "dtwil"]
-    assert [c.seed for c in dtwil[:8]] == [0] * 8, "every task at seed 0 before seed 1"
-    stages = [c.stage for c in cells]
-    assert stages == sorted(stages, key=["dtwil", "bc", "learners"].index)
+    seeds = [c.seed for c in cells]
+    assert seeds == sorted(seeds), "every cell at seed 0 before any at seed 1"
+    assert [c.task for c in cells if c.kind == "dtwil"][:8] == list(p.tasks)
+    for seed in p.seeds:
+        for task in p.tasks:
+            row = [c for c in cells if (c.seed, c.task) == (seed, task)]
+            stages = [c.stage for c in row]
+            assert stages == sorted(stages, key=["dtwil", "bc", "learners"].index)
+            assert row[0].kind == "dtwil" and len(row) == 21
+    first_row = [c.name for c in cells[:3]]
+    assert first_row == ["M+B DTWIL surrogates seed 0", "M+B bc/original seed 0",
+                         "M+B bc/surrogate seed 0"]
     only = plan(p, ["H+M", "bc"])
     assert {(c.kind, c.method, c.data) for c in only} == {
         ("dtwil", None, None), ("learner", "bc", "original"), ("learner", "bc", "surrogate")}
@@ -172,3 +180,18 @@ def test_bootstrap_interval_of_a_difference():
 
     with pytest.raises(ACILError, match=">= 2 values"):
         bootstrap_mean_difference([1.0], [2.0, 3.0])
+
+
+def test_a_failed_dtwil_cell_blocks_what_reads_it(tmp_path, monkeypatch):
+    path = tmp_path / "bc_only.toml"
+    path.write_text(TINY.replace('methods = ["bc", "gaifo"]', 'methods = ["bc"]'))
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("planner exploded")
+
+    monkeypatch.setattr(run_module, "run_dtwil_cell", broken)
+    statuses = reproduce(str(path), tmp_path / "out", log=lambda *_: None)
+    got = {s["cell"].name: s["status"] for s in statuses}
+    assert got == {"M+B DTWIL surrogates seed 0": "failed", "M+B bc/original seed 0": "done",
+                   "M+B bc/surrogate seed 0": "blocked"}
+    assert "planner exploded" in (tmp_path / "out/dtwil/M-B/seed0/error.txt").read_text()

@@ -94,8 +94,10 @@ class Cell:
 
 
 def plan(protocol: Protocol, only: list[str] | None = None) -> list[Cell]:
-    """Every cell of ``protocol`` in run order (surrogates, then BC, then the learners; each
-    stage breadth first: every task at seed 0 before any task at seed 1).
+    """Every cell of ``protocol`` in run order: breadth first over seeds (every cell at seed 0
+    before any at seed 1), then task by task in the protocol's order, each task's DTWIL
+    surrogates first, then BC (projected BC, DTWIL+BC), then the other learners, so that a
+    task's row of the tables fills in before the next task's.
 
     Args:
         only: task labels or ids, method names, data kinds or ``dtwil``; a cell is kept when
@@ -141,11 +143,13 @@ def plan(protocol: Protocol, only: list[str] | None = None) -> list[Cell]:
                    if protocol.needs_surrogates and (not tasks or t in tasks)
                    and (dtwil_only or Cell("dtwil", t, s) in needed)]
     order = {stage: i for i, stage in enumerate(STAGES)}
-    return dtwil_cells + sorted(learner_cells, key=lambda c: (order[c.stage],
-                                                              protocol.methods.index(c.method),
-                                                              c.seed,
-                                                              protocol.tasks.index(c.task),
-                                                              protocol.data.index(c.data)))
+
+    def priority(c: Cell) -> tuple:
+        return (c.seed, protocol.tasks.index(c.task), order[c.stage],
+                -1 if c.method is None else protocol.methods.index(c.method),
+                -1 if c.data is None else protocol.data.index(c.data))
+
+    return sorted(dtwil_cells + learner_cells, key=priority)
 
 
 # ---------------------------------------------------------------------- settings

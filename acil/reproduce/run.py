@@ -18,13 +18,13 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from acgym.errors import ACILError
 from acgym.io_utils import atomic_path
 from acil.protocol import Protocol, check_held_out, load_protocol
 from acil.reproduce.cells import (
     RESULT_FILE,
-    STAGES,
     Cell,
     ProtocolMismatchError,
     cell_settings,
@@ -260,24 +260,65 @@ def plan_table(protocol: Protocol, cells: Sequence[Cell], finished: dict[Cell, d
 
 
 # ---------------------------------------------------------------------- the grid
-def _run_local(protocol: Protocol, todo: list[Cell], out: Path, workers: int,
+class _Scheduler:
+    """Hands out cells in plan order to free workers: a cell whose input (its DTWIL cell) is
+    still running waits, one whose input failed is blocked."""
+
+    def __init__(self, cells: list[Cell], finished: dict[Cell, dict]):
+        self.pending = [c for c in cells if c not in finished]
+        self.finished = set(finished)
+        self.failed: set[Cell] = set()
+        self.running: set[Cell] = set()
+
+    def blocked(self) -> list[Cell]:
+        """Pending cells whose input failed (removed from the queue)."""
+        out = [c for c in self.pending if c.needs() in self.failed]
+        self.pending = [c for c in self.pending if c not in out]
+        return out
+
+    def next_ready(self) -> Cell | None:
+        for cell in self.pending:
+            need = cell.needs()
+            if need is None or need in self.finished:
+                self.pending.remove(cell)
+                self.running.add(cell)
+                return cell
+        return None
+
+    def done(self, cell: Cell, ok: bool) -> None:
+        self.running.discard(cell)
+        (self.finished if ok else self.failed).add(cell)
+
+    def leftover(self) -> list[Cell]:
+        """The cells still pending once nothing runs: their inputs will not come."""
+        out, self.pending = self.pending, []
+        return out
+
+
+def _run_local(protocol: Protocol, scheduler: _Scheduler, out: Path, workers: int,
                on_done: Callable[[dict], None]) -> None:
-    if workers == 1 or len(todo) == 1:
-        for cell in todo:
+    if workers == 1:
+        while (cell := scheduler.next_ready()) is not None:
             on_done(execute_cell(str(protocol.path), cell, str(out)))
         return
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)),
-                             mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(execute_cell, str(protocol.path), c, str(out)) for c in todo]
-        for future in as_completed(futures):
-            on_done(future.result())
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = {}
+        while True:
+            while len(futures) < workers and (cell := scheduler.next_ready()) is not None:
+                futures[pool.submit(execute_cell, str(protocol.path), cell, str(out))] = cell
+            if not futures:
+                return
+            ready, _ = wait(list(futures), return_when=FIRST_COMPLETED)
+            for future in ready:
+                futures.pop(future)
+                on_done(future.result())
 
 
-def _run_ray(protocol: Protocol, todo: list[Cell], out: Path, address: str | None,
-             on_done: Callable[[dict], None]) -> None:
+def _run_ray(protocol: Protocol, scheduler: _Scheduler, out: Path, address: str | None,
+             workers: int, on_done: Callable[[dict], None]) -> None:
     try:
         import ray
     except ImportError as exc:
@@ -285,9 +326,14 @@ def _run_ray(protocol: Protocol, todo: list[Cell], out: Path, address: str | Non
                         "'acil[ray]' (or 'ray>=2.9'), or use the default local backend") from exc
     if not ray.is_initialized():
         ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    slots = max(int(workers), int(ray.cluster_resources().get("CPU", 1)))
     remote = ray.remote(num_cpus=1)(execute_cell)
-    pending = {remote.remote(str(protocol.path), c, str(out)): c for c in todo}
-    while pending:
+    pending: dict[Any, Cell] = {}
+    while True:
+        while len(pending) < slots and (cell := scheduler.next_ready()) is not None:
+            pending[remote.remote(str(protocol.path), cell, str(out))] = cell
+        if not pending:
+            return
         ready, _ = ray.wait(list(pending), num_returns=1)
         for ref in ready:
             pending.pop(ref)
@@ -351,24 +397,26 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
             line += f"\n    {status.get('error')} (see {out / cell.folder / 'error.txt'})"
         log(line)
 
-    for stage in STAGES:
-        todo = []
-        for cell in cells:
-            if cell.stage != stage or cell in statuses:
-                continue
-            need = cell.needs()
-            if need is not None and need not in finished:
-                statuses[cell] = {"cell": cell, "status": "blocked",
-                                  "error": f"needs {need.name}, which has not finished"}
-                remaining.pop(cell, None)
-                continue
-            todo.append(cell)
-        if not todo:
-            continue
-        if backend == "ray":
-            _run_ray(protocol, todo, out, address, on_done)
-        else:
-            _run_local(protocol, todo, out, workers, on_done)
+    scheduler = _Scheduler(cells, finished)
+
+    def on_cell(status: dict) -> None:
+        scheduler.done(status["cell"], status["status"] == "done")
+        on_done(status)
+        for cell in scheduler.blocked():
+            block(cell)
+
+    def block(cell: Cell) -> None:
+        statuses[cell] = {"cell": cell, "status": "blocked",
+                          "error": f"needs {cell.needs().name}, which did not finish"}
+        remaining.pop(cell, None)
+        log(f"blocked: {cell.name} (needs {cell.needs().name}, which did not finish)")
+
+    if backend == "ray":
+        _run_ray(protocol, scheduler, out, address, workers, on_cell)
+    else:
+        _run_local(protocol, scheduler, out, workers, on_cell)
+    for cell in scheduler.leftover():
+        block(cell)
     return [statuses[c] for c in cells]
 
 
