@@ -10,8 +10,8 @@ A *cell* is one unit of work whose result is stored on its own:
   ``surrogate`` data reads the ``dtwil`` cell of the same task and seed.
 
 Every ``result.json`` carries a ``provenance`` record: the protocol's version and hash, the
-cell's full resolved settings, the git commit, the package versions, the wall clock and the
-data it read with their content hashes. A stored cell is reused only when its protocol version
+cell's full resolved settings, the git commit, the package versions, the device and torch
+threads, the wall clock and the data it read with their content hashes. A stored cell is reused only when its protocol version
 and settings equal the current ones (:func:`check_stored`).
 """
 
@@ -248,9 +248,14 @@ def data_record(source: str | os.PathLike, out: str | os.PathLike) -> dict[str, 
 def provenance(protocol: Protocol, cell: Cell, settings: dict[str, Any],
                data: list[dict[str, str]], wall_s: float | None = None) -> dict[str, Any]:
     """The provenance record stored in a cell's ``result.json``."""
+    import torch
+
+    device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu"
     return {"protocol": protocol.version, "protocol_sha256": protocol.sha256,
             "cell": asdict(cell), "settings": settings, "git": git_commit(),
-            "packages": package_versions(), "data": data, "wall_s": wall_s}
+            "packages": package_versions(), "device": device,
+            "torch_threads": torch.get_num_threads(), "host": platform.node(),
+            "data": data, "wall_s": wall_s}
 
 
 def load_stored(out: str | os.PathLike, cell: Cell) -> dict[str, Any] | None:
