@@ -11,8 +11,9 @@ A *cell* is one unit of work whose result is stored on its own:
 
 Every ``result.json`` carries a ``provenance`` record: the protocol's version and hash, the
 cell's full resolved settings, the git commit, the package versions, the device and torch
-threads, the wall clock and the data it read with their content hashes. A stored cell is reused only when its protocol version
-and settings equal the current ones (:func:`check_stored`).
+threads, the wall clock and the data it read with their content hashes. A stored cell is
+reused only when its protocol version and settings equal the current ones
+(:func:`check_stored`).
 """
 
 from __future__ import annotations
