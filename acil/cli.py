@@ -145,11 +145,16 @@ def _cmd_reproduce(args) -> int:
 
     protocol = load_protocol(args.protocol)
     code = 0
-    if not args.report or args.run:
+    if not (args.report or args.export) or args.run:
         only = [item for value in args.only or () for item in value.split(",") if item]
         statuses = reproduce(protocol, args.out, only=only or None, workers=args.workers,
                              backend=args.backend, address=args.address, dry_run=args.plan)
         code = main_exit_code(statuses) if not args.plan else 0
+    if args.export:
+        from acil.reproduce.export import export_cells
+
+        written = export_cells(protocol, args.out, args.export)
+        print(f"exported {len(written)} new or changed file(s) to {args.export}")
     if args.report:
         report = write_report(protocol, args.out, docs=args.docs, plots=not args.no_plots)
         print(f"{report['done']} of {report['cells']} cells finished; wrote {report['md']} "
@@ -286,7 +291,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", action="store_true", help="only show the plan and its cost")
     p.add_argument("--report", action="store_true", help="render the tables from the stored "
                    "cells (without --run, nothing runs)")
-    p.add_argument("--run", action="store_true", help="with --report: run first")
+    p.add_argument("--run", action="store_true", help="with --report or --export: run first")
+    p.add_argument("--export", metavar="DIR", default=None, help="copy the finished cells' "
+                   "small files (result.json, learning curves, protocol) to DIR, e.g. "
+                   "results/table1 (without --run, nothing runs)")
     p.add_argument("--docs", default="docs/results", help="folder of the report "
                    "(<protocol>.md, <protocol>.csv, figures/)")
     p.add_argument("--no-plots", action="store_true")

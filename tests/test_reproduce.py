@@ -195,3 +195,19 @@ def test_a_failed_dtwil_cell_blocks_what_reads_it(tmp_path, monkeypatch):
     assert got == {"M+B DTWIL surrogates seed 0": "failed", "M+B bc/original seed 0": "done",
                    "M+B bc/surrogate seed 0": "blocked"}
     assert "planner exploded" in (tmp_path / "out/dtwil/M-B/seed0/error.txt").read_text()
+
+
+def test_export_copies_only_the_small_files_and_the_report_reads_them(grid, tmp_path):
+    from acil.reproduce.export import export_cells
+
+    path, out, _ = grid
+    protocol = load_protocol(str(path))
+    dest = tmp_path / "results"
+    written = export_cells(protocol, out, dest)
+    names = {p.name for p in written}
+    assert names == {"protocol.toml", "result.json", "evals.csv", "episodes.csv"}
+    assert not list(dest.rglob("*.zip")) and not list(dest.rglob("*.npz"))
+    assert not list(dest.rglob("*.hdf5"))
+    assert export_cells(protocol, out, dest) == []  # unchanged files are not rewritten
+    report = write_report(protocol, dest, docs=tmp_path / "docs", plots=False)
+    assert report["done"] == 5
