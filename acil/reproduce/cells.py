@@ -284,18 +284,26 @@ def check_stored(protocol: Protocol, cell: Cell, stored: dict[str, Any]) -> None
                                     f"not {protocol.version}; results of two versions never "
                                     "pool: use another --out folder")
     current = cell_settings(protocol, cell)
-    if prov.get("settings") != current:
-        diffs = _differences(prov.get("settings") or {}, current)
+    diffs = _differences(prov.get("settings") or {}, current)
+    if diffs:
         raise ProtocolMismatchError(
             f"{where} was made with other settings under the same version {protocol.version} "
             f"({'; '.join(diffs[:3])}); a changed setting is a new protocol version: bump "
             "`version` and use another --out folder")
 
 
-def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
-    if isinstance(a, dict) and isinstance(b, dict):
+def _differences(stored: Any, current: Any, prefix: str = "") -> list[str]:
+    """``"key: stored X, now Y"`` for every stored setting whose value changed. A setting the
+    stored cell does not record is one added to the code after it ran (with a default that
+    keeps the earlier behaviour), and is not a difference."""
+    if isinstance(stored, dict) and isinstance(current, dict):
         out = []
-        for key in sorted(set(a) | set(b)):
-            out += _differences(a.get(key), b.get(key), f"{prefix}{key}.")
+        for key in sorted(stored):
+            if key not in current:
+                out.append(f"{prefix}{key}: stored {stored[key]!r}, now absent")
+            else:
+                out += _differences(stored[key], current[key], f"{prefix}{key}.")
         return out
-    return [] if a == b else [f"{prefix.rstrip('.')}: stored {a!r}, now {b!r}"]
+    if stored == current:
+        return []
+    return [f"{prefix.rstrip('.')}: stored {stored!r}, now {current!r}"]
