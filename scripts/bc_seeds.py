@@ -1,11 +1,11 @@
 """BC on several datasets of one task over several BC seeds, evaluated behind the projection.
 
-The DTWIL table trains one BC per run seed; BC on five 1000-step demos varies a lot between
-seeds, so this script separates that variance from the data's:
+BC on five 1000-step demos varies a lot between seeds, so the DTWIL table trains several BC
+seeds per dataset (projected BC on the expert demos, DTWIL+BC on each run's surrogates):
 
     python scripts/bc_seeds.py --task HC+B --data acil/halfcheetah-expert-v0 \\
-        results/surrogates/hcb_medium_s0.hdf5 --bc-seeds 0 1 2 --episodes 10 \\
-        --out docs/results/dtwil_hcb_bc_seeds.json
+        results/surrogates/hcb_medium_25k_s0.hdf5 --bc-seeds 0 1 2 --episodes 10 \\
+        --out hcb_bc_seeds.json
 """
 
 from __future__ import annotations

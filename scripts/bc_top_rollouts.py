@@ -5,8 +5,8 @@ gains from more of the run's rollouts. Every rollout of the run is in its checkp
 (``dtwil/rollouts.npz``), so no rerun is needed (``acil surrogate --top-k K`` writes the same
 data as a dataset, ``surrogate.export.top_rollouts`` picks it):
 
-    python scripts/bc_top_rollouts.py --run runs/hb5_h30pen_s0 --k 3 12 --bc-seeds 0 1 2 \\
-        --out docs/results/dtwil_hb5_top_rollouts.json
+    python scripts/bc_top_rollouts.py --run runs/hm_medium_pop100_30k_s0 --k 2 3 \\
+        --bc-seeds 0 1 2 --episodes 10 --out hm_top_rollouts.json
 """
 
 from __future__ import annotations

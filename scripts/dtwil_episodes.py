@@ -2,8 +2,8 @@
 length, return, why they ended, the lengths of the kept surrogates, and, for them, the success
 rate by the length of their expert demo (Maze2d).
 
-    python scripts/dtwil_episodes.py --run runs/hm_h30pen_s0
-    python scripts/dtwil_episodes.py --run runs/mb_h30_s0 --experts acil/maze2d-expert-v0
+    python scripts/dtwil_episodes.py --run runs/hm_medium_pop100_15k_s0
+    python scripts/dtwil_episodes.py --run runs/mb_quick_50k_s0 --experts acil/maze2d-expert-v0
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Evaluate finished DTWIL runs and print the results row (see acil/dtwil_results.py).
 
-    python scripts/dtwil_results.py --label M+B --runs runs/mb_quick_s0 runs/mb_quick_s1 \
-        --experts acil/maze2d-expert-v0 --episodes 50 --out docs/results/mb_quick.json
+    python scripts/dtwil_results.py --label M+B --runs runs/mb_quick_50k_s0 runs/mb_quick_50k_s1 \
+        --experts acil/maze2d-expert-v0 --episodes 50 --out mb_quick_50k_results.json
 """
 
 from __future__ import annotations

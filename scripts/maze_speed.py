@@ -12,8 +12,8 @@ the bound, the share of action entries at the bound, and the mean speed ``|(vx, 
   from ``--expert-episodes`` evaluation starts and from the demos' own starts.
 
     python scripts/maze_speed.py --data acil/maze2d-expert-v0 \\
-        results/surrogates/mb_h50_fullseg_s0.hdf5 --bc-seeds 0 --episodes 20 --projected-expert
-    python scripts/maze_speed.py --runs runs/mb13_screen_cap runs/mb15_screen_beta2
+        results/surrogates/mb_quick_50k_s0.hdf5 --bc-seeds 0 --episodes 20 --projected-expert
+    python scripts/maze_speed.py --runs runs/mb_quick_white_6k_s0 runs/mb_quick_6k_s0
 """
 
 from __future__ import annotations

@@ -92,8 +92,8 @@ def main() -> None:
     parser.add_argument("--no-cap-std", action="store_true",
                         help="drop PETS' std cap at the bounds (PlannerConfig.cap_std=False)")
     parser.add_argument("--short-segment", action="store_true",
-                        help="score against H expert states instead of H + 1 (the first four "
-                        "sessions' off-by-one objective, PlannerConfig.full_segment=False)")
+                        help="score against H expert states instead of H + 1 (the off-by-one "
+                        "objective, PlannerConfig.full_segment=False)")
     parser.add_argument("--max-steps", type=int, default=1000)
     parser.add_argument("--trace", default=None,
                         help="CSV file: per real step the progression and the min-max "

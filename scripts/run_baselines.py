@@ -1,7 +1,8 @@
 """Projected BC on the original Maze2d demos: success rate and d_DTW against BC epochs.
 
-Reproduces the number quoted in docs/baselines.md (the paper reports 0.61 for projected BC on
-M+B). Reads top to bottom: arguments, seeding, data, then train / evaluate per seed.
+How BC's training length moves projected BC on M+B (docs/results/baselines.md; the paper
+reports 0.61 for projected BC on M+B). Reads top to bottom: arguments, seeding, data, then train
+and evaluate per seed.
 
     python scripts/run_baselines.py --seeds 3 --epochs 10,30,60 --episodes 20
 """
