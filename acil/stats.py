@@ -3,7 +3,8 @@
 :func:`bootstrap_mean_difference` is the interval the tables print beside a difference of two
 methods' means; it uses :func:`scipy.stats.bootstrap` (percentile intervals, two independent
 samples resampled separately). The hierarchical bootstrap over DTWIL runs and BC seeds within
-them, used by the earlier DTWIL tables, is :func:`acil.pooling.bootstrap_difference`.
+them, used by the DTWIL table made under per-row settings (``docs/results/dtwil.md``), is
+:func:`acil.pooling.bootstrap_difference`.
 """
 
 from __future__ import annotations

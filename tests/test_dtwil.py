@@ -245,13 +245,13 @@ def test_termination_penalty_counts_states_from_the_first_predicted_termination(
 
 def test_task_planner_defaults_sit_between_the_profile_and_the_overrides():
     maze = make_config("M+B", "quick").planner  # Maze2d: TASK_PLANNER_DEFAULTS
-    assert (maze.horizon, maze.noise_beta) == (50, 2.0)  # noise_beta: fifteenth session
+    assert (maze.horizon, maze.noise_beta) == (50, 2.0)  # smooth CEM samples
     assert make_config("M+B", "quick", planner={"horizon": 12}).planner.horizon == 12
     assert make_config("HC+B", "quick").planner.horizon == 10  # the profile's own value
     hopper = make_config("H+M", "medium").planner  # Hopper: the best H+B/H+M runs' setting
     assert (hopper.horizon, hopper.termination_penalty, hopper.noise_beta) == (30, 10.0, 2.0)
     assert hopper.state_indices == HOPPER_POSITION_WEIGHTED
-    assert (hopper.fall_risk_weight, hopper.fall_risk_within) == (10.0, 60)  # ninth session
+    assert (hopper.fall_risk_weight, hopper.fall_risk_within) == (10.0, 60)  # the learned fall risk
     assert hopper.population == 200  # compute settings stay the profile's
     assert make_config("H+B", "medium", planner={"noise_beta": 0.0}).planner.noise_beta == 0.0
     with pytest.raises(ACILError):

@@ -2,8 +2,8 @@
 
 The planner's termination penalty (``PlannerConfig.termination_penalty``) only sees falls that
 happen inside its horizon. On the Hopper tasks the alignment planner keeps choosing plans whose
-30 steps look fine and that fall later ("Why the Hopper falls" and "Eighth session" in
-``docs/results/dtwil_history.md``). :class:`FallRiskModel` looks further: a small MLP classifier of
+30 steps look fine and that fall later (``docs/design.md``, "What we tried": the learned fall
+risk on Hopper). :class:`FallRiskModel` looks further: a small MLP classifier of
 ``p(terminated within K steps | s)`` fitted on DTWIL's own rollouts (every terminated episode
 labels its last ``K`` states 1 and the earlier ones 0; an episode that did not terminate, such
 as an expert demo, labels its states 0 except its last ``K``, whose future is unknown and are
