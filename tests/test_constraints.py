@@ -157,13 +157,22 @@ def test_ball_box_projection_at_the_rounding_edge_of_a_saturated_group():
     assert c.violation(None, fast) <= 1e-9
 
 
-def test_polyhedral_user_constraint_uses_qp():
+def test_polyhedral_user_constraint_projects_exactly():
     c = Polyhedral(2, G=[[1.0, 1.0]], h=[0.5])
     x = c.project(None, np.array([2.0, 2.0]))
     np.testing.assert_allclose(x, [0.25, 0.25], atol=1e-8)
     assert c.is_feasible(None, x)
     with pytest.raises(InfeasibleConstraintError, match="no solution"):
         Polyhedral(2, G=[[1.0, 0.0]], h=[-5.0])
+
+
+def test_reference_qp_accepts_only_feasible_answers():
+    """A badly scaled row that ProxQP's first attempt gives up on: the nearest feasible answer
+    of the fallbacks is taken, not a farther one."""
+    c = Polyhedral(2, G=[[0.0, 0.5]], h=[-0.499])
+    x = c.project(None, np.array([2.0, 2.0]), method="qp")
+    np.testing.assert_allclose(x, [1.0, -0.998], atol=1e-6)
+    assert c.is_feasible(None, x, atol=1e-8)
 
 
 @pytest.mark.parametrize(

@@ -6,13 +6,17 @@ Families (each intersected with the action box ``[-1, 1]^n``):
 - :class:`Orthoplex`: ``sum_i |w_i a_i| <= c``, weights from observation entries;
 - :class:`MaxPower`: ``sum_i max(w_i a_i, 0) <= c``;
 - :class:`L2Groups`: ``||a_G||^2 <= c_G`` per group of coordinates;
-- :class:`Polyhedral`: a user's own ``G(s) a <= h(s)``, projected by QP.
+- :class:`Polyhedral`: a user's own ``G(s) a <= h(s)``, constant or state-dependent, projected
+  by a batched dual active-set method;
+- :class:`CallableConstraint` (``Constraint.from_projection``): a user's own set given by its
+  projection and membership callables.
 """
 
 from __future__ import annotations
 
 from acgym.constraints.base import Constraint
 from acgym.constraints.box import Box
+from acgym.constraints.callable import CallableConstraint
 from acgym.constraints.l2_groups import L2Groups
 from acgym.constraints.polyhedral import Polyhedral
 from acgym.constraints.weighted_l1 import MaxPower, Orthoplex
@@ -32,4 +36,5 @@ def from_dict(spec: dict) -> Constraint:
     return _FAMILIES[kind](**spec)
 
 
-__all__ = ["Constraint", "Box", "Orthoplex", "MaxPower", "L2Groups", "Polyhedral", "from_dict"]
+__all__ = ["Constraint", "Box", "Orthoplex", "MaxPower", "L2Groups", "Polyhedral",
+           "CallableConstraint", "from_dict"]

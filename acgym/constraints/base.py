@@ -102,6 +102,32 @@ class Constraint(ABC):
             raise InvalidActionError(f"unknown projection method {method!r}; use 'fast' or 'qp'")
         return out.reshape(*lead, self.act_dim)
 
+    @classmethod
+    def from_projection(cls, project_fn, is_feasible_fn, *, act_dim: int,
+                        obs_dim: int | None = None, name: str = "callable",
+                        violation_fn=None) -> Constraint:
+        """A constraint from the user's own projection, for sets that are not polyhedral.
+
+        Args:
+            project_fn: ``project_fn(obs, actions) -> (N, act_dim)``: the Euclidean projection
+                of ``actions (N, act_dim)`` onto the set at ``obs (N, obs_dim)`` (``None``
+                without ``obs_dim``); the set must lie inside ``[-1, 1]^n``.
+            is_feasible_fn: ``is_feasible_fn(obs, actions) -> (N,)`` booleans.
+            act_dim: action size.
+            obs_dim: observation size when the set depends on it, else ``None``.
+            name: short name for ``to_dict`` and ``repr``.
+            violation_fn: optional ``(obs, actions) -> (N,)`` excess; by default the distance to
+                ``project_fn``'s answer where ``is_feasible_fn`` says no.
+
+        Returns:
+            A :class:`~acgym.constraints.callable.CallableConstraint` that uses the callables
+            as they are.
+        """
+        from acgym.constraints.callable import CallableConstraint
+
+        return CallableConstraint(project_fn, is_feasible_fn, act_dim, obs_dim=obs_dim,
+                                  name=name, violation_fn=violation_fn)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable description (stored in dataset metadata); inverse of
         ``acgym.constraints.from_dict``."""

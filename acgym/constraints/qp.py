@@ -14,6 +14,13 @@ from acgym.errors import ACILError
 QP_TOLERANCE = 1e-12
 
 
+def _feasible(x: np.ndarray, G, h, atol: float = 1e-7) -> bool:
+    """Whether ``x (n,)`` satisfies ``G x <= h`` (when there are rows) and the box."""
+    if np.max(np.abs(x)) > 1.0 + atol:
+        return False
+    return G is None or len(G) == 0 or bool(np.all(np.asarray(G) @ x <= np.asarray(h) + atol))
+
+
 def _solve_one(constraint, w_row, y):
     import qpsolvers
 
@@ -29,10 +36,20 @@ def _solve_one(constraint, w_row, y):
         ("proxqp", dict(eps_abs=1e-10, eps_rel=0.0, compute_preconditioner=False)),
         ("quadprog", {}),
     ]
-    for solver, settings in attempts:
+    # The first attempt's answer is taken when it is feasible. When it fails, both fallbacks
+    # run and the nearer feasible answer wins: ProxQP without its preconditioner can stop at a
+    # feasible point farther than the optimum.
+    first, *fallbacks = attempts
+    x = qpsolvers.solve_qp(np.eye(n), -y, G, h, solver=first[0], **box, **first[1])
+    if x is not None and _feasible(x, G, h):
+        return x
+    answers = []
+    for solver, settings in fallbacks:
         x = qpsolvers.solve_qp(np.eye(n), -y, G, h, solver=solver, **box, **settings)
-        if x is not None:
-            return x
+        if x is not None and _feasible(x, G, h):
+            answers.append(x)
+    if answers:
+        return min(answers, key=lambda a: float(np.sum((a - y) ** 2)))
     raise ACILError(f"reference QP failed for {constraint!r} at action {y}")
 
 
