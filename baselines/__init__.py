@@ -15,9 +15,15 @@
 * :data:`LEARNERS` (:mod:`baselines.registry`): method name -> learner, the one registry the
   comparison runner and the command line use.
 
-Every learner trains in the task's constrained env (projection wrapper), respects an env-step
-cap (default 50K), evaluates periodically, keeps the best checkpoint (SB3 save/load) and logs to
-CSV / TensorBoard. Names are imported lazily, so ``import baselines`` stays cheap.
+Every learner has Stable-Baselines3's shape (:mod:`baselines.learner`):
+``Learner(env, demonstrations, seed=0, **settings)``, ``learn(total_timesteps, callback=None)``,
+``predict(obs, deterministic=True)``, ``save(path)`` / ``Learner.load(path, env=None)`` of the
+whole learner (a loaded learner continues exactly where the saved one stopped). ``env`` is an
+ACIL task, any Gymnasium id or an env instance, with ``constraint=`` to wrap it in
+``acgym``'s ``ActionConstraintWrapper``; every executed action is feasible. Periodic evaluation
+with the best checkpoint kept is an SB3 callback (:class:`~baselines.callbacks.EvalCallback`);
+bad settings raise :class:`~baselines.settings.SettingsError`. Names are imported lazily, so
+``import baselines`` stays cheap.
 """
 
 from __future__ import annotations
@@ -36,6 +42,11 @@ _EXPORTS = {
     "GAIfO": "baselines.adversarial",
     "AIRL": "baselines.adversarial",
     "AdversarialTrainer": "baselines.adversarial",
+    "Learner": "baselines.learner",
+    "EvalCallback": "baselines.callbacks",
+    "EnvSource": "baselines.envs",
+    "SettingsError": "baselines.settings",
+    "UnknownSettingError": "baselines.settings",
     "EvalResult": "baselines.evaluation",
     "evaluate_policy": "baselines.evaluation",
     "LEARNERS": "baselines.registry",

@@ -13,14 +13,13 @@ Expert actions are never read, so BCO learns from state-only demonstrations.
 
 Example:
     >>> from baselines.bco import BCO
-    >>> bco = BCO("M+B", "acil/maze2d-expert-v0", log_dir="runs/bco")   # doctest: +SKIP
-    >>> bco.train()                                                     # doctest: +SKIP
+    >>> bco = BCO("M+B", "acil/maze2d-expert-v0", seed=0, log_dir="runs/bco")  # doctest: +SKIP
+    >>> bco.learn(50_000)                                                      # doctest: +SKIP
 """
 
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -33,8 +32,10 @@ from acgym.datasets import Transitions
 from acgym.errors import ACILError
 from baselines.adversarial.common import mlp
 from baselines.bc import BC
-from baselines.common import TransitionStandardizer, check_at_least, optimize
-from baselines.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_TOTAL_TIMESTEPS, OnlineLearner
+from baselines.common import TransitionStandardizer, optimize
+from baselines.envs import ReplayableEnv
+from baselines.learner import Learner
+from baselines.settings import at_least, check_known, known_settings, positive
 
 IDMBatch = tuple[th.Tensor, th.Tensor, th.Tensor]
 """``(obs (B, obs_dim), next_obs (B, obs_dim), applied actions (B, act_dim))``."""
@@ -94,12 +95,19 @@ class InverseDynamicsModel(nn.Module):
         return [h["loss"] for h in optimize(self, optimizer, loss_fn, n_steps)]
 
 
-class BCO(OnlineLearner):
+class BCO(Learner):
     """BCO(alpha) with an IDM fit on the learner's own (projected) interaction.
 
+    ``learn(total_timesteps)`` runs iterations until the env steps reach the target: the first
+    takes ``pre_demo_steps`` random steps, each later one ``alpha * pre_demo_steps`` policy
+    steps (both cut at the target); the callback is called once per iteration.
+
     Args:
-        task: task id or label (its constrained env, projection mode).
+        env: an ACIL task id or label, a registered Gymnasium id or an env instance (behind
+            its constraint wrapper: the IDM learns the applied actions).
         demonstrations: expert or surrogate demos; only their states are used.
+        seed: seeds the env, the random actions, the nets and the batches.
+        constraint: a constraint to enforce on ``env`` (``ActionConstraintWrapper``).
         alpha: post-demonstration steps per iteration, as a fraction of ``pre_demo_steps``.
         pre_demo_steps: random-action env steps before the first BC.
         idm_hidden: IDM hidden widths.
@@ -107,21 +115,22 @@ class BCO(OnlineLearner):
         idm_batches: IDM gradient steps per fit (each iteration refits, warm-started).
         idm_batch_size: IDM batch size.
         bc_epochs: BC epochs on the relabelled demos per iteration (warm-started policy).
-        bc_kwargs: kwargs of :class:`~baselines.bc.BC` (``batch_size``, ``lr``, ...).
-        total_timesteps: cap on env steps (default 50K); never exceeded.
-        eval_episodes: episodes per evaluation (one evaluation per iteration).
-        expert_trajectories: demos for ``d_dtw`` (default the demonstrations).
-        log_dir: folder for logs, ``evals.csv``, ``best_model.zip``, ``final_model.zip``.
+        bc_kwargs: settings of :class:`~baselines.bc.BC` (``batch_size``, ``lr``, ...).
+        log_dir: folder for ``progress.csv`` and TensorBoard events.
         log_formats: SB3 logger formats.
-        seed: seeds the env, the random actions, the nets and the batches.
         device: torch device.
+        verbose: 1 also prints the logger's table.
     """
+
+    callback_unit = "iteration"
 
     def __init__(
         self,
-        task: str,
+        env: Any,
         demonstrations: Any,
         *,
+        seed: int = 0,
+        constraint: Any = None,
         alpha: float = 0.25,
         pre_demo_steps: int = 10_000,
         idm_hidden: Sequence[int] = (256, 256),
@@ -130,27 +139,25 @@ class BCO(OnlineLearner):
         idm_batch_size: int = 256,
         bc_epochs: int = 5,
         bc_kwargs: dict[str, Any] | None = None,
-        total_timesteps: int = DEFAULT_TOTAL_TIMESTEPS,
-        eval_episodes: int = DEFAULT_EVAL_EPISODES,
-        expert_trajectories: Any = None,
         log_dir: str | os.PathLike | None = None,
         log_formats: Sequence[str] = ("csv", "tensorboard"),
-        seed: int = 0,
         device: str | th.device = "auto",
+        verbose: int = 0,
     ) -> None:
-        if not alpha > 0:
-            raise ValueError(f"alpha must be > 0, got {alpha}")
-        check_at_least(1, pre_demo_steps=pre_demo_steps, idm_batches=idm_batches,
-                       idm_batch_size=idm_batch_size, bc_epochs=bc_epochs,
-                       total_timesteps=total_timesteps)
-        self.env = self._setup(task, demonstrations, gym.make, total_timesteps=total_timesteps,
-                               eval_every=0, eval_episodes=eval_episodes,
-                               expert_trajectories=expert_trajectories, log_dir=log_dir,
-                               log_formats=log_formats, seed=seed, device=device,
-                               check_action_bounds=False)
+        positive("BCO", alpha=alpha, idm_lr=idm_lr)
+        at_least("BCO", 1, pre_demo_steps=pre_demo_steps, idm_batches=idm_batches,
+                 idm_batch_size=idm_batch_size, bc_epochs=bc_epochs)
+        bc_kwargs = dict(bc_kwargs or {})
+        check_known("BCO bc_kwargs", bc_kwargs,
+                    [k for k in known_settings(BC) if k not in ("env", "demonstrations")])
+        self._setup(env, seed=seed, constraint=constraint, device=device, log_dir=log_dir,
+                    log_formats=log_formats, verbose=verbose)
+        self.env = ReplayableEnv(self.env_source)
+        self._set_demonstrations(demonstrations, self.env.observation_space,
+                                 self.env.action_space, check_action_bounds=False)
         self.env.action_space.seed(self.seed)
         self.alpha = float(alpha)
-        self.pre_demo_steps = min(int(pre_demo_steps), self.total_timesteps)
+        self.pre_demo_steps = int(pre_demo_steps)
         self.steps_per_iter = max(1, int(round(self.alpha * int(pre_demo_steps))))
         self.idm_batches = int(idm_batches)
         self.idm_batch_size = int(idm_batch_size)
@@ -158,7 +165,7 @@ class BCO(OnlineLearner):
         self.idm = InverseDynamicsModel(self.observation_space, self.action_space,
                                         idm_hidden).to(self.device)
         self.idm_optimizer = th.optim.Adam(self.idm.parameters(), lr=idm_lr)
-        self.bc_kwargs = dict(bc_kwargs or {})
+        self.bc_kwargs = bc_kwargs
         self.bc_kwargs.setdefault("seed", self.seed)
         self.bc_kwargs.setdefault("device", self.device)
         self.bc: BC | None = None
@@ -167,24 +174,32 @@ class BCO(OnlineLearner):
         self._acts: list[np.ndarray] = []
         self._next: list[np.ndarray] = []
         self._valid: list[bool] = []
-        self.env_steps = 0
+        self._env_steps = 0
         self.iterations = 0
         self.idm_history: list[dict[str, float]] = []
         self._env_obs: np.ndarray | None = None
         self._episodes = 0
+        self._cap: int | None = None
+
+    @property
+    def num_timesteps(self) -> int:
+        """Env steps taken so far (evaluation excluded)."""
+        return self._env_steps
 
     # ----------------------------------------------------------------- interaction
-    def collect(self, n_steps: int, policy: Any = None) -> int:
-        """Take ``n_steps`` env steps (capped by the budget) and store ``(s, a_applied, s')``.
+    def collect(self, n_steps: int, policy: Any = None, cap: int | None = None) -> int:
+        """Take ``n_steps`` env steps (never beyond ``cap`` env steps in all) and store
+        ``(s, a_applied, s')``.
 
         Args:
             n_steps: steps wanted.
             policy: SB3-style policy sampled stochastically; None: uniform random actions.
+            cap: total env steps not to pass (default: no cap).
 
         Returns:
             Steps taken.
         """
-        n = min(int(n_steps), self.total_timesteps - self.env_steps)
+        n = int(n_steps) if cap is None else min(int(n_steps), int(cap) - self.env_steps)
         for _ in range(max(n, 0)):
             if self._env_obs is None:
                 self._env_obs, _ = self.env.reset(seed=self.seed * 100_003 + self._episodes)
@@ -200,7 +215,7 @@ class BCO(OnlineLearner):
             self._acts.append(np.asarray(applied, dtype=np.float32))
             self._next.append(np.asarray(next_obs, dtype=np.float32))
             self._valid.append(self.rng.random() < 0.1)
-            self.env_steps += 1
+            self._env_steps += 1
             self._env_obs = None if (terminated or truncated) else next_obs
         return max(n, 0)
 
@@ -264,20 +279,21 @@ class BCO(OnlineLearner):
 
     # ----------------------------------------------------------------- protocol
     @property
-    def checkpoint(self) -> BC | None:
-        """The BC learner (saved as the checkpoints), None before the first iteration."""
-        return self.bc
+    def checkpoint(self) -> Any:
+        """The BC policy (saved by :meth:`save_policy`), None before the first iteration."""
+        return None if self.bc is None else self.bc.policy
 
-    def step(self) -> dict[str, float]:
-        """One BCO iteration: collect, fit the IDM, relabel, BC, evaluate.
+    def step(self, cap: int | None = None) -> dict[str, float]:
+        """One BCO iteration: collect (never beyond ``cap`` env steps), fit the IDM, relabel,
+        BC.
 
         Returns:
-            The iteration's IDM stats, BC loss and evaluation summary.
+            The iteration's IDM stats and BC loss.
         """
         if self.iterations == 0:
-            self.collect(self.pre_demo_steps)
+            self.collect(self.pre_demo_steps, cap=cap)
         else:
-            self.collect(self.steps_per_iter, self.bc.policy)
+            self.collect(self.steps_per_iter, self.bc.policy, cap=cap)
         idm = self.fit_idm()
         labelled = self.infer_expert_actions()
         if self.bc is None:
@@ -286,31 +302,31 @@ class BCO(OnlineLearner):
             self.bc.set_demonstrations(labelled)
         bc_stats = self.bc.train(n_epochs=self.bc_epochs)
         self.iterations += 1
-        summary, _ = self.tracker.evaluate(self.bc.policy, self.env_steps)
         for key, value in idm.items():
             self.logger.record(f"idm/{key}", value)
         self.logger.record("bc/loss", float(np.mean(bc_stats["loss"][-20:])))
         self.logger.record("bc/mse_to_inferred", float(np.mean(bc_stats["mse"][-20:])))
         self.logger.record("time/env_steps", self.env_steps)
         self.logger.record("time/iterations", self.iterations)
-        self.logger.dump(self.env_steps)
-        return {**idm, "bc_loss": float(np.mean(bc_stats["loss"][-20:])),
-                **{f"eval_{k}": v for k, v in summary.items()}}
+        return {**idm, "bc_loss": float(np.mean(bc_stats["loss"][-20:]))}
 
-    def train(self, progress: bool = False) -> BCO:
-        """Iterate until the env-step cap; returns self."""
-        t0 = time.time()
-        while self.iterations == 0 or self.env_steps < self.total_timesteps:
-            stats = self.step()
-            if progress:
-                print(f"bco iter {self.iterations} steps {self.env_steps} idm_val "
-                      f"{stats['idm_val_error']:.4f} score {stats['eval_score']:.3f} "
-                      f"({time.time() - t0:.0f}s)", flush=True)
-        if self.log_dir is not None:
-            self.bc.save(os.path.join(self.log_dir, "final_model.zip"))
-        return self
+    def _learn(self, target: int, callback: Any) -> None:
+        while self.env_steps < target:
+            self.step(cap=target)
+            keep_going = callback.on_step()
+            self._dump_logs(self.env_steps)
+            if not keep_going:
+                break
 
-    def close(self) -> None:
-        """Close the env and the logger."""
-        self.env.close()
-        self.logger.close()
+    @classmethod
+    def _load_checkpoint(cls, path: str, device: Any) -> Any:
+        return BC.load_policy(path, device=device)
+
+    def get_env(self) -> Any:
+        """The training env (a ``gym.Env`` behind its constraint wrapper)."""
+        return self.env
+
+    def _set_device(self, device) -> None:
+        super()._set_device(device)
+        if self.bc is not None:
+            self.bc._set_device(device)

@@ -14,9 +14,9 @@ expert actions against the learner's applied actions, or its policy actions with
 
 Example:
     >>> from baselines.cfil import CFIL
-    >>> cfil = CFIL("M+B", "acil/maze2d-expert-v0", inputs="s",
+    >>> cfil = CFIL("M+B", "acil/maze2d-expert-v0", inputs="s", seed=0,
     ...             log_dir="runs/cfil_s")                     # doctest: +SKIP
-    >>> cfil.train()                                           # doctest: +SKIP
+    >>> cfil.learn(50_000)                                     # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -29,9 +29,10 @@ import torch as th
 from stable_baselines3 import SAC
 from torch import nn
 
-from baselines.common import check_at_least, obs_statistics, optimize
+from baselines.common import obs_statistics, optimize
 from baselines.flows import MAF
 from baselines.offpolicy import Batch, OffPolicyImitation
+from baselines.settings import SettingsError, at_least, non_negative, one_of, positive
 
 
 # --------------------------------------------------------------------------- CFIL
@@ -122,7 +123,7 @@ class CFIL(OffPolicyImitation):
     """CFIL-s / CFIL-sa with an SB3 SAC generator.
 
     Args:
-        task: task id or label.
+        env: an ACIL task id or label, a registered Gymnasium id or an env instance.
         demonstrations: expert or surrogate demos (their actions are read only with
             ``inputs="sa"``).
         inputs: ``"s"`` (CFIL-s), ``"ss"`` (``(s, s')``, the authors' other state-only
@@ -145,24 +146,29 @@ class CFIL(OffPolicyImitation):
     algo_class = SAC
     algo_defaults = CFIL_SAC_DEFAULTS
 
-    def __init__(self, task: str, demonstrations: Any, *, inputs: str = "s",
+    def __init__(self, env: Any, demonstrations: Any, *, inputs: str = "s",
                  action_source: str = "applied", flow_blocks: int = 1,
                  flow_hidden: Sequence[int] = (256, 256), flow_lr: float = 1e-3,
                  flow_update_every: int = 1000, flow_update_steps: int = 10,
                  flow_batch_size: int = 100, agent_window: int | None = None,
                  tanh_scale: tuple[float, float] | None = (15.0, 6.0), smooth: float = 0.5,
-                 reg_weight: float = 1.0, **kwargs) -> None:
-        if inputs not in CFIL_INPUTS:
-            raise ValueError(f"inputs must be one of {CFIL_INPUTS} (s: CFIL-s, sa: CFIL-sa), "
-                             f"got {inputs!r}")
-        if action_source not in ("applied", "policy"):
-            raise ValueError(f"action_source must be 'applied' or 'policy', got "
-                             f"{action_source!r}")
-        check_at_least(1, flow_update_every=flow_update_every,
-                       flow_update_steps=flow_update_steps, flow_batch_size=flow_batch_size)
+                 reg_weight: float = 1.0, **settings: Any) -> None:
+        one_of("CFIL", "inputs", inputs, CFIL_INPUTS, "s: CFIL-s, ss: (s, s'), sa: CFIL-sa")
+        one_of("CFIL", "action_source", action_source, ("applied", "policy"))
+        at_least("CFIL", 1, flow_blocks=flow_blocks, flow_update_every=flow_update_every,
+                 flow_update_steps=flow_update_steps, flow_batch_size=flow_batch_size)
+        positive("CFIL", flow_lr=flow_lr)
+        non_negative("CFIL", smooth=smooth, reg_weight=reg_weight)
+        if agent_window is not None:
+            at_least("CFIL", 1, agent_window=agent_window)
+        if tanh_scale is not None:
+            if len(tuple(tanh_scale)) != 2:
+                raise SettingsError(f"CFIL: tanh_scale must be two positive numbers (c1, c2) or "
+                                    f"None, got {tanh_scale!r}")
+            positive("CFIL", tanh_scale_c1=tanh_scale[0], tanh_scale_c2=tanh_scale[1])
         self.inputs, self.action_source = inputs, action_source
         self.uses_expert_actions = inputs == "sa"
-        super().__init__(task, demonstrations, **kwargs)
+        super().__init__(env, demonstrations, **settings)
         expert_x = self.flow_inputs(self.expert_batch_all())
         mean, std = obs_statistics(expert_x.cpu().numpy())
         self.flows = CoupledFlows(mean, std, n_blocks=flow_blocks, hidden=flow_hidden,

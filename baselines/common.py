@@ -11,7 +11,7 @@ inside SB3's saved policies, and seeding.
   them (the class is found by import on load).
 * :class:`Standardizer` and :class:`TransitionStandardizer`: the same normalisation inside the
   learners' own nets (reward nets, critics, discriminators, inverse dynamics models, VAEs).
-* :func:`check_at_least`: the constructors' ``ValueError`` for counts below a minimum.
+* :func:`load_demonstrations`: a dataset id or path read once (other inputs as they are).
 * :func:`optimize`: the optimiser loop of every auxiliary model (discriminators, critics,
   flows, denoisers, inverse dynamics models, VAEs).
 """
@@ -52,6 +52,17 @@ def _load_dataset(source: str | os.PathLike) -> Dataset:
             f"could not load demonstrations from {os.fspath(source)!r} ({exc}); give a dataset "
             "id such as 'acil/maze2d-expert-v0', a Minari directory or an HDF5 file"
         ) from exc
+
+
+def load_demonstrations(demonstrations: Any) -> Any:
+    """A dataset id or path as the loaded ``Dataset``; anything else as it is.
+
+    Raises:
+        DatasetError: the dataset cannot be read.
+    """
+    if isinstance(demonstrations, (str, os.PathLike)):
+        return _load_dataset(demonstrations)
+    return demonstrations
 
 
 def as_trajectories(demonstrations: Any) -> list[Trajectory]:
@@ -250,14 +261,6 @@ class TransitionStandardizer(nn.Module):
     def forward(self, obs: th.Tensor, next_obs: th.Tensor) -> th.Tensor:
         """``[(s - m) / sd, (s' - s - dm) / dsd]``, ``(B, 2 obs_dim)``."""
         return th.cat([self.state(obs), self.step(next_obs - obs)], dim=1)
-
-
-def check_at_least(minimum: int, **values: Any) -> None:
-    """Raise ``ValueError("<name> must be >= <minimum>, got <value>")`` for the first value below
-    ``minimum`` (e.g. ``check_at_least(1, batch_size=batch_size, n_envs=n_envs)``)."""
-    for name, value in values.items():
-        if int(value) < minimum:
-            raise ValueError(f"{name} must be >= {minimum}, got {value}")
 
 
 LossFn = Callable[[], tuple[th.Tensor, dict[str, float]]]

@@ -19,8 +19,8 @@ pass (common random numbers, a lower-variance logit). The SAC side keeps the aut
 
 Example:
     >>> from baselines.difo import DIFO
-    >>> difo = DIFO("M+B", "acil/maze2d-expert-v0", log_dir="runs/difo")   # doctest: +SKIP
-    >>> difo.train()                                                       # doctest: +SKIP
+    >>> difo = DIFO("M+B", "acil/maze2d-expert-v0", seed=0)   # doctest: +SKIP
+    >>> difo.learn(50_000)                                    # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -34,9 +34,10 @@ from stable_baselines3 import SAC
 from torch.nn import functional as F
 
 from baselines.adversarial.common import bce_disc_loss
-from baselines.common import Standardizer, check_at_least, optimize
+from baselines.common import Standardizer, optimize
 from baselines.diffusion import ConditionalDDPM
 from baselines.offpolicy import Batch, OffPolicyImitation
+from baselines.settings import SettingsError, at_least, non_negative, positive
 
 AGENT, EXPERT = 0, 1
 
@@ -51,7 +52,7 @@ class DIFO(OffPolicyImitation):
     """DIFO with an SB3 SAC generator in the task's constrained env.
 
     Args:
-        task: task id or label.
+        env: an ACIL task id or label, a registered Gymnasium id or an env instance.
         demonstrations: expert or surrogate demos; only their states are used.
         hidden: denoiser hidden widths (DIFO: ``(256, 256, 256)``).
         emb_dim: denoiser embedding width (default ``max(32, 4 * obs_dim)``).
@@ -65,30 +66,36 @@ class DIFO(OffPolicyImitation):
         disc_batch_size: expert and learner samples per step.
         reward_t_range: ``[low, high)`` of the timesteps of the reward's losses.
         reward_n_samples: ``(t, epsilon)`` draws averaged per reward.
-        Others: as :class:`~baselines.cfil.OffPolicyImitation` (``gen_kwargs`` over
+        Others: as :class:`~baselines.offpolicy.OffPolicyImitation` (``gen_kwargs`` over
             :data:`DIFO_SAC_DEFAULTS`).
     """
 
     algo_class = SAC
     algo_defaults = DIFO_SAC_DEFAULTS
 
-    def __init__(self, task: str, demonstrations: Any, *,
+    def __init__(self, env: Any, demonstrations: Any, *,
                  hidden: Sequence[int] = (256, 256, 256), emb_dim: int | None = None,
                  n_diffusion_steps: int = 1000, logit_scale: float = 10.0,
                  mse_weight: float = 1.0, bce_weight: float = 1.0, disc_lr: float = 3e-4,
                  disc_update_every: int = 64, disc_update_steps: int = 8,
                  disc_batch_size: int = 128, reward_t_range: tuple[int, int] = (250, 750),
-                 reward_n_samples: int = 1, **kwargs) -> None:
-        check_at_least(1, disc_update_every=disc_update_every,
-                       disc_update_steps=disc_update_steps, disc_batch_size=disc_batch_size,
-                       reward_n_samples=reward_n_samples)
+                 reward_n_samples: int = 1, **settings: Any) -> None:
+        at_least("DIFO", 1, disc_update_every=disc_update_every,
+                 disc_update_steps=disc_update_steps, disc_batch_size=disc_batch_size,
+                 reward_n_samples=reward_n_samples, n_diffusion_steps=n_diffusion_steps)
+        if emb_dim is not None:
+            at_least("DIFO", 1, emb_dim=emb_dim)
+        if len(tuple(reward_t_range)) != 2 or not all(
+                isinstance(v, (int, np.integer)) for v in reward_t_range):
+            raise SettingsError(f"DIFO: reward_t_range must be two integers (low, high), got "
+                                f"{reward_t_range!r}")
         low, high = (int(v) for v in reward_t_range)
         if not 0 <= low < high <= int(n_diffusion_steps):
-            raise ValueError(f"reward_t_range must satisfy 0 <= low < high <= "
-                             f"n_diffusion_steps ({n_diffusion_steps}), got {reward_t_range}")
-        if mse_weight < 0 or bce_weight < 0 or not logit_scale > 0:
-            raise ValueError("mse_weight and bce_weight must be >= 0 and logit_scale > 0")
-        super().__init__(task, demonstrations, **kwargs)
+            raise SettingsError(f"DIFO: reward_t_range must satisfy 0 <= low < high <= "
+                                f"n_diffusion_steps ({n_diffusion_steps}), got {reward_t_range}")
+        non_negative("DIFO", mse_weight=mse_weight, bce_weight=bce_weight)
+        positive("DIFO", logit_scale=logit_scale, disc_lr=disc_lr)
+        super().__init__(env, demonstrations, **settings)
         obs_dim = int(np.prod(self.observation_space.shape))
         self.ddpm = ConditionalDDPM(obs_dim, obs_dim, hidden, emb_dim,
                                     n_steps=n_diffusion_steps).to(self.device)

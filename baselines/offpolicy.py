@@ -5,13 +5,13 @@
   ``reward_fn`` is set, replaces the stored rewards of every sampled batch by the current
   learned reward (the reward model keeps changing, so rewards are recomputed per batch, as the
   authors' SAC/TD3 code does).
-* :class:`OffPolicyImitation`: builds the SB3 generator (SAC or TD3) in the task's constrained
-  env with that buffer and the demo-statistics observation normaliser, runs ``learn`` once to
-  the env-step cap with a callback that updates the reward model on its own cadence
-  (:meth:`OffPolicyImitation.on_step`, or every ``update_every`` steps through
-  :meth:`OffPolicyImitation.update_reward_model`), evaluates every ``eval_every`` steps (best
-  checkpoint kept: an SB3 save, ``SAC.load`` / ``TD3.load``) and logs every ``log_every``
-  steps.
+* :class:`OffPolicyImitation`: builds the SB3 generator (SAC or TD3) in the constrained env
+  with that buffer and the demo-statistics observation normaliser, and runs its ``learn`` with
+  an SB3 callback that updates the reward model on its own cadence
+  (:meth:`OffPolicyImitation.on_step`, or every ``reward_update_every`` steps through
+  :meth:`OffPolicyImitation.update_reward_model`), calls the user's callback after every env
+  step, and logs every ``log_every`` steps. The checkpoint is the SB3 algorithm
+  (``SAC.load`` / ``TD3.load``).
 """
 
 from __future__ import annotations
@@ -27,13 +27,14 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from acgym.errors import ACILError
 from baselines.common import normalizer_kwargs
-from baselines.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_TOTAL_TIMESTEPS, OnlineLearner
+from baselines.envs import make_vec_env
+from baselines.learner import Learner
+from baselines.settings import SettingsError, at_least, check_sb3_kwargs
 
 Batch = dict[str, th.Tensor]
 """A transition batch: ``obs (B, obs_dim)``, ``acts (B, act_dim)`` (applied), ``policy_acts
@@ -66,10 +67,28 @@ class RelabelingReplayBuffer(ReplayBuffer):
         low, high = action_space.low, action_space.high
         self._low, self._span = np.asarray(low, np.float32), np.asarray(high - low, np.float32)
 
+    #: The arrays of one row per stored step.
+    _ROWS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts",
+             "applied_actions")
+
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["reward_fn"] = None  # a learner's bound method: not pickled with the buffer
+        state["reward_fn"] = None  # a learner's bound method: the learner sets it again
+        if not self.full:  # only the rows in use (the buffer may be far from full)
+            for key in self._ROWS:
+                if isinstance(state.get(key), np.ndarray):
+                    state[key] = state[key][:self.pos].copy()
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        if not state["full"]:
+            for key in self._ROWS:
+                rows = state.get(key)
+                if isinstance(rows, np.ndarray):
+                    full = np.zeros((state["buffer_size"], *rows.shape[1:]), rows.dtype)
+                    full[:len(rows)] = rows
+                    state[key] = full
+        self.__dict__.update(state)
 
     def add(self, obs, next_obs, action, reward, done, infos) -> None:
         action = np.asarray(action).reshape((self.n_envs, self.action_dim))
@@ -123,39 +142,42 @@ class RelabelingReplayBuffer(ReplayBuffer):
 
 # --------------------------------------------------------------------------- learner base
 class _Hook(BaseCallback):
-    def __init__(self, learner: OffPolicyImitation) -> None:
+    """The SB3 callback of the generator's ``learn``: the learner's work after every env step,
+    then the user's callback."""
+
+    def __init__(self, learner: OffPolicyImitation, callback: Any) -> None:
         super().__init__()
-        self.learner = learner
+        self.learner, self.callback = learner, callback
 
     def _on_step(self) -> bool:
-        self.learner._after_env_step()
-        return True
+        return self.learner._after_env_step(self.callback)
 
 
-class OffPolicyImitation(OnlineLearner):
+class OffPolicyImitation(Learner):
     """Base of CFIL, OPOLO and DIFO: an SB3 off-policy generator on a learned reward.
 
     Subclasses set :attr:`algo_class` / :attr:`algo_defaults` / :attr:`default_net_arch` and
     implement :meth:`reward`; the reward model learns every :attr:`reward_update_every` env
     steps in :meth:`update_reward_model` (or on a cadence of their own in :meth:`on_step`).
+    ``learn(total_timesteps)`` runs the generator's SB3 ``learn`` for that many env steps
+    (with ``train_freq = k`` steps, in whole collections of ``k``); the callback is called
+    after every env step.
 
     Args:
-        task: task id or label; the generator acts in its constrained env (projection).
+        env: an ACIL task id or label, a registered Gymnasium id or an env instance; the
+            generator acts in it behind the constraint wrapper (projection).
         demonstrations: expert or surrogate demos.
+        seed: seeds the env, the generator, the reward model and its batches.
+        constraint: a constraint to enforce on ``env`` (``ActionConstraintWrapper``).
         gen_kwargs: kwargs of the SB3 algorithm over :attr:`algo_defaults`
             (``replay_buffer_class`` is always :class:`RelabelingReplayBuffer`).
         policy_kwargs: SB3 policy kwargs (default: :attr:`default_net_arch` and the observation
             normaliser fit on the demos).
-        total_timesteps: env-step cap (default 50K); never exceeded.
-        eval_every: env steps between evaluations (0: only at the end).
-        eval_episodes: episodes per evaluation.
         log_every: env steps between logger dumps.
-        expert_trajectories: demos for ``d_dtw`` (default the demonstrations).
-        log_dir: folder for ``progress.csv``, TensorBoard, ``evals.csv``, ``best_model.zip``,
-            ``final_model.zip``.
+        log_dir: folder for ``progress.csv`` and TensorBoard events.
         log_formats: SB3 logger formats.
-        seed: seeds the env, the generator, the reward model and its batches.
         device: torch device.
+        verbose: 1 also prints the logger's table.
     """
 
     algo_class: type[OffPolicyAlgorithm] = SAC
@@ -165,45 +187,45 @@ class OffPolicyImitation(OnlineLearner):
     uses_expert_actions = False
     #: Env steps between :meth:`update_reward_model` calls (0: never; set by subclasses).
     reward_update_every = 0
+    #: Algorithm keywords the learner sets itself (not allowed in ``gen_kwargs``).
+    managed_gen_kwargs: tuple[str, ...] = ()
 
     def __init__(
         self,
-        task: str,
+        env: Any,
         demonstrations: Any,
         *,
+        seed: int = 0,
+        constraint: Any = None,
         gen_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
-        total_timesteps: int = DEFAULT_TOTAL_TIMESTEPS,
-        eval_every: int = 5000,
-        eval_episodes: int = DEFAULT_EVAL_EPISODES,
         log_every: int = 1000,
-        expert_trajectories: Any = None,
         log_dir: str | os.PathLike | None = None,
         log_formats: Sequence[str] = ("csv", "tensorboard"),
-        seed: int = 0,
         device: str | th.device = "auto",
+        verbose: int = 0,
     ) -> None:
-        if int(eval_every) < 0 or int(log_every) < 1:
-            raise ValueError(f"eval_every must be >= 0 and log_every >= 1, got {eval_every}, "
-                             f"{log_every}")
+        owner = type(self).__name__
+        at_least(owner, 1, log_every=log_every)
+        gen_kwargs = dict(gen_kwargs or {})
+        if gen_kwargs.pop("replay_buffer_class", RelabelingReplayBuffer) is not \
+                RelabelingReplayBuffer:
+            raise SettingsError(f"{owner} needs its RelabelingReplayBuffer; do not pass "
+                                "replay_buffer_class")
+        check_sb3_kwargs(owner, self.algo_class, gen_kwargs, policy_kwargs,
+                         managed=("replay_buffer_class", *self.managed_gen_kwargs))
         self.log_every = int(log_every)
-        venv = self._setup(task, demonstrations,
-                           lambda env_id: make_vec_env(env_id, n_envs=1, seed=int(seed)),
-                           total_timesteps=total_timesteps, eval_every=eval_every,
-                           eval_episodes=eval_episodes, expert_trajectories=expert_trajectories,
-                           log_dir=log_dir, log_formats=log_formats, seed=seed, device=device,
-                           check_action_bounds=self.uses_expert_actions)
+        self._setup(env, seed=seed, constraint=constraint, device=device, log_dir=log_dir,
+                    log_formats=log_formats, verbose=verbose)
+        venv = make_vec_env(self.env_source, n_envs=1, seed=self.seed)
+        self._set_demonstrations(demonstrations, venv.observation_space, venv.action_space,
+                                 check_action_bounds=self.uses_expert_actions)
         self.expert = {k: th.as_tensor(np.asarray(getattr(self.demos, k)), dtype=th.float32,
                                        device=self.device)
                        for k in ("obs", "acts", "next_obs", "dones")}
 
         kwargs = dict(self.algo_defaults)
-        kwargs["buffer_size"] = min(int(kwargs.get("buffer_size", 10**6)), self.total_timesteps)
-        kwargs.update(gen_kwargs or {})
-        if kwargs.pop("replay_buffer_class", RelabelingReplayBuffer) is not \
-                RelabelingReplayBuffer:
-            raise ValueError(f"{type(self).__name__} needs its RelabelingReplayBuffer; do not "
-                             "pass replay_buffer_class")
+        kwargs.update(gen_kwargs)
         pk: dict[str, Any] = {"net_arch": self.default_net_arch}
         pk.update(normalizer_kwargs(self.demos.obs))
         pk.update(policy_kwargs or {})
@@ -268,29 +290,30 @@ class OffPolicyImitation(OnlineLearner):
 
     # ----------------------------------------------------------------- protocol
     @property
-    def env_steps(self) -> int:
+    def num_timesteps(self) -> int:
         """Env steps taken by the generator so far (evaluation excluded)."""
         return int(self.algo.num_timesteps)
 
     @property
     def checkpoint(self) -> OffPolicyAlgorithm:
-        """The generator (saved as the checkpoints)."""
+        """The generator (saved by :meth:`save_policy` with its SB3 ``save``)."""
         return self.algo
 
-    def _after_env_step(self) -> None:
+    def _after_env_step(self, callback: Any) -> bool:
         step = self.env_steps
         stats = self.on_step(step)
         if stats:
             for key, value in stats.items():
                 self.logger.record(f"reward_model/{key}", value)
-        self._evaluate_if_due()
-        if step % self.log_every == 0:
+        due = step % self.log_every == 0
+        if due:
+            self._record_progress(step)
+        keep_going = callback.on_step()
+        if due:
             self._dump(step)
+        return keep_going
 
-    def _dump(self, step: int) -> None:
-        if step == self._last_dump:
-            return
-        self._last_dump = step
+    def _record_progress(self, step: int) -> None:
         infos = list(self.algo.ep_info_buffer or [])
         if infos:
             self.logger.record("rollout/ep_rew_mean", float(np.mean([e["r"] for e in infos])))
@@ -298,37 +321,39 @@ class OffPolicyImitation(OnlineLearner):
         self.logger.record("time/env_steps", step)
         if self._t0 is not None:
             self.logger.record("time/fps", step / max(time.time() - self._t0, 1e-9))
-        self.logger.dump(step)
 
-    def train(self, total_timesteps: int | None = None, progress: bool = False
-              ) -> OffPolicyImitation:
-        """Run the generator (and the reward model's updates) to the env-step cap.
+    def _dump(self, step: int) -> None:
+        self._last_dump = step
+        self._dump_logs(step)
 
-        Args:
-            total_timesteps: cap on env steps (default the constructor's).
-            progress: SB3's progress bar.
-
-        Returns:
-            self.
-        """
-        self._set_budget(total_timesteps)
+    def _learn(self, target: int, callback: Any) -> None:
         self._t0 = time.time() if self._t0 is None else self._t0
-        remaining = self.total_timesteps - self.env_steps
+        remaining = target - self.env_steps
         if remaining > 0:
-            self.algo.learn(total_timesteps=remaining, callback=_Hook(self), log_interval=None,
-                            reset_num_timesteps=False, progress_bar=progress)
-        if self._finish():
-            self._last_dump = -1  # dump the final evaluation even if this step was dumped
-        self._dump(self.env_steps)
-        return self
+            self.algo.learn(total_timesteps=remaining, callback=_Hook(self, callback),
+                            log_interval=None, reset_num_timesteps=False, progress_bar=False)
+        if self._last_dump != self.env_steps:
+            self._record_progress(self.env_steps)
 
     @classmethod
-    def load_policy(cls, path: str | os.PathLike, device: str | th.device = "cpu"
-                    ) -> OffPolicyAlgorithm:
-        """A saved checkpoint as the SB3 algorithm (has ``predict``)."""
+    def _load_checkpoint(cls, path: str, device: Any) -> OffPolicyAlgorithm:
         return cls.algo_class.load(path, device=device)
 
-    def close(self) -> None:
-        """Close the env and the logger."""
-        self.algo.get_env().close()
-        self.logger.close()
+    def set_logger(self, logger) -> None:
+        """Record to ``logger`` (the generator too)."""
+        self.logger = logger
+        self.algo.set_logger(logger)
+
+    def get_env(self) -> Any:
+        """The generator's VecEnv."""
+        return self.algo.get_env()
+
+    def _after_load(self) -> None:
+        self.buffer.reward_fn = self._relabel
+
+    def _device_holders(self) -> list[Any]:
+        return [self.algo, self.buffer]
+
+    def _set_device(self, device) -> None:
+        super()._set_device(device)
+        self.expert = {k: v.to(device) for k, v in self.expert.items()}

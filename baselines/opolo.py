@@ -21,8 +21,8 @@ critics ``[400, 300]``. Their 10K random warm-up would be 20% of a 50K budget; h
 
 Example:
     >>> from baselines.opolo import OPOLO
-    >>> opolo = OPOLO("M+B", "acil/maze2d-expert-v0", log_dir="runs/opolo")   # doctest: +SKIP
-    >>> opolo.train()                                                         # doctest: +SKIP
+    >>> opolo = OPOLO("M+B", "acil/maze2d-expert-v0", seed=0)   # doctest: +SKIP
+    >>> opolo.learn(50_000)                                     # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -40,8 +40,9 @@ from torch.nn import functional as F
 
 from baselines.adversarial.common import bce_disc_loss, gradient_penalty, mlp
 from baselines.bco import InverseDynamicsModel
-from baselines.common import Standardizer, check_at_least, optimize
+from baselines.common import Standardizer, optimize
 from baselines.offpolicy import Batch, OffPolicyImitation, RelabelingReplayBuffer
+from baselines.settings import at_least, non_negative, positive
 
 #: TD3 defaults of OPOLO's generator (``action_noise`` is added as Gaussian noise of
 #: :attr:`OPOLO.exploration_noise`).
@@ -97,9 +98,7 @@ class OPOLOTD3(TD3):
     """
 
     def __init__(self, *args, dice_alpha: float = 0.1, idm_coef: float = 0.1, **kwargs) -> None:
-        if dice_alpha < 0 or idm_coef < 0:
-            raise ValueError(f"dice_alpha and idm_coef must be >= 0, got {dice_alpha}, "
-                             f"{idm_coef}")
+        non_negative("OPOLOTD3", dice_alpha=dice_alpha, idm_coef=idm_coef)
         self.dice_alpha, self.idm_coef = float(dice_alpha), float(idm_coef)
         self.expert_sampler: Callable[[], tuple[th.Tensor, th.Tensor]] | None = None
         super().__init__(*args, **kwargs)
@@ -170,7 +169,7 @@ class OPOLO(OffPolicyImitation):
     """OPOLO with an SB3 TD3 generator (:class:`OPOLOTD3`) in the task's constrained env.
 
     Args:
-        task: task id or label.
+        env: an ACIL task id or label, a registered Gymnasium id or an env instance.
         demonstrations: expert or surrogate demos; only their states are used.
         dice_alpha: ``alpha`` (default 0.1).
         idm_coef: ``lambda`` (default 0.1).
@@ -193,8 +192,9 @@ class OPOLO(OffPolicyImitation):
     algo_class = OPOLOTD3
     algo_defaults = OPOLO_TD3_DEFAULTS
     default_net_arch = [400, 300]
+    managed_gen_kwargs = ("dice_alpha", "idm_coef")
 
-    def __init__(self, task: str, demonstrations: Any, *, dice_alpha: float = 0.1,
+    def __init__(self, env: Any, demonstrations: Any, *, dice_alpha: float = 0.1,
                  idm_coef: float = 0.1, exploration_noise: float = 0.1,
                  disc_hidden: Sequence[int] = (256, 256), disc_lr: float = 3e-4,
                  disc_update_every: int = 500, disc_update_steps: int = 10,
@@ -202,15 +202,19 @@ class OPOLO(OffPolicyImitation):
                  disc_ent_coef: float = 1e-3, idm_hidden: Sequence[int] = (256, 256),
                  idm_lr: float = 3e-4, idm_warmup_steps: int = 2500,
                  idm_update_every: int = 500, idm_update_steps: int = 50,
-                 idm_batch_size: int = 100, **kwargs) -> None:
-        check_at_least(1, disc_update_every=disc_update_every,
-                       disc_update_steps=disc_update_steps, disc_batch_size=disc_batch_size,
-                       idm_update_every=idm_update_every, idm_batch_size=idm_batch_size)
-        if not exploration_noise >= 0:
-            raise ValueError(f"exploration_noise must be >= 0, got {exploration_noise}")
+                 idm_batch_size: int = 100, **settings: Any) -> None:
+        at_least("OPOLO", 1, disc_update_every=disc_update_every,
+                 disc_update_steps=disc_update_steps, disc_batch_size=disc_batch_size,
+                 idm_update_every=idm_update_every, idm_batch_size=idm_batch_size)
+        at_least("OPOLO", 0, idm_warmup_steps=idm_warmup_steps,
+                 idm_update_steps=idm_update_steps)
+        non_negative("OPOLO", dice_alpha=dice_alpha, idm_coef=idm_coef,
+                     exploration_noise=exploration_noise, gp_coef=gp_coef,
+                     disc_ent_coef=disc_ent_coef)
+        positive("OPOLO", disc_lr=disc_lr, idm_lr=idm_lr)
         self.dice_alpha, self.idm_coef = float(dice_alpha), float(idm_coef)
         self.exploration_noise = float(exploration_noise)
-        super().__init__(task, demonstrations, **kwargs)
+        super().__init__(env, demonstrations, **settings)
         obs_dim = int(np.prod(self.observation_space.shape))
         self.disc = TransitionDiscriminator(obs_dim, disc_hidden).to(self.device)
         self.disc.set_statistics(self.demos.obs)
@@ -242,9 +246,14 @@ class OPOLO(OffPolicyImitation):
                         idm_coef=self.idm_coef, **kwargs)
 
     @classmethod
-    def load_policy(cls, path, device="cpu") -> TD3:
+    def _load_checkpoint(cls, path: str, device) -> TD3:
         """A saved OPOLO checkpoint as an SB3 ``TD3`` (has ``predict``)."""
         return TD3.load(path, device=device)
+
+    def _after_load(self) -> None:
+        super()._after_load()
+        if self.idm_ready:
+            self.algo.expert_sampler = self.inverse_actions
 
     # ----------------------------------------------------------------- reward
     def reward(self, batch: Batch) -> th.Tensor:

@@ -1,14 +1,11 @@
-"""The paper's training protocol, shared by every learner: periodic evaluation, the best
-checkpoint kept, metrics logged.
+"""The paper's training protocol: periodic evaluation, the best checkpoint kept, metrics logged.
 
 * :func:`make_logger`: SB3's ``configure(folder, ["csv", "tensorboard"])`` (or a silent logger
   without a folder).
 * :class:`EvalTracker`: evaluates a policy with :func:`~baselines.evaluation.evaluate_policy`
   on fixed evaluation seeds, records ``eval/*`` keys, appends a row to ``evals.csv`` (the
-  learning curve), and calls ``save_best`` when the score improves.
-
-* :class:`OnlineLearner`: the plumbing every online learner shares (task, seeds, logger,
-  demonstrations, tracker; ``evaluate``, best / final checkpoints, the env-step budget).
+  learning curve), and calls ``save_best`` when the score improves. The learners do not call
+  it themselves: :class:`~baselines.callbacks.EvalCallback` wraps it as an SB3 callback.
 
 The "score" is the paper's return column: the success rate on Maze2d, the mean return
 elsewhere. Ties are broken by the lower ``d_dtw``.
@@ -19,14 +16,12 @@ from __future__ import annotations
 import csv
 import math
 import os
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch as th
-from stable_baselines3.common.logger import Logger, configure
-from stable_baselines3.common.utils import get_device
+from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
 
 from baselines.evaluation import EVAL_SEED_OFFSET, EvalResult, evaluate_policy
 
@@ -41,12 +36,16 @@ EVAL_COLUMNS = ("score", "return_mean", "return_std", "success_mean", "d_dtw_mea
 
 
 def make_logger(folder: str | os.PathLike | None,
-                formats: Sequence[str] = ("csv", "tensorboard")) -> Logger:
-    """An SB3 logger writing ``formats`` into ``folder`` (None: records nothing)."""
+                formats: Sequence[str] = ("csv", "tensorboard"), stdout: bool = False
+                ) -> Logger:
+    """An SB3 logger writing ``formats`` into ``folder`` (None: records nothing), and a table
+    on standard output with ``stdout``."""
     if folder is None:
-        return Logger(folder=None, output_formats=[])
+        return Logger(folder=None,
+                      output_formats=[HumanOutputFormat(sys.stdout)] if stdout else [])
     os.makedirs(folder, exist_ok=True)
-    return configure(os.fspath(folder), list(formats))
+    formats = [f for f in formats if f != "stdout"]
+    return configure(os.fspath(folder), formats + (["stdout"] if stdout else []))
 
 
 def better(a: dict[str, float], b: dict[str, float] | None) -> bool:
@@ -63,7 +62,8 @@ class EvalTracker:
     """Periodic evaluation with the best checkpoint kept.
 
     Args:
-        task: task id or label (the constrained env is built per evaluation).
+        task: task id or label (the constrained env is built per evaluation), or an env
+            (used as it is, never closed here).
         expert_trajectories: demos for ``d_dtw`` (None: no ``d_dtw``).
         n_episodes: episodes per evaluation.
         seed: the learner's seed; evaluation episode ``k`` resets with
@@ -78,7 +78,7 @@ class EvalTracker:
         deterministic: evaluate the policy's deterministic action.
     """
 
-    def __init__(self, task: str, expert_trajectories: Any = None, *,
+    def __init__(self, task: Any, expert_trajectories: Any = None, *,
                  n_episodes: int = DEFAULT_EVAL_EPISODES, seed: int = 0,
                  log_dir: str | os.PathLike | None = None, logger: Logger | None = None,
                  save_best: Callable[[str | None], None] | None = None,
@@ -140,101 +140,3 @@ class EvalTracker:
                     writer.writerow(["step", *EVAL_COLUMNS])
                 writer.writerow([int(step), *(summary[k] for k in EVAL_COLUMNS)])
         return summary, is_best
-
-
-class OnlineLearner:
-    """What every online learner shares: set-up, evaluation and checkpoints.
-
-    A subclass calls :meth:`_setup` first in its ``__init__``, defines :attr:`checkpoint` (the
-    SB3 object saved as ``best_model.zip`` / ``final_model.zip`` and evaluated) and
-    ``env_steps``, and ends its ``train`` with :meth:`_finish`.
-    """
-
-    @property
-    def checkpoint(self) -> Any:
-        """The object saved (``.save(path)``) and evaluated (``.predict``)."""
-        raise NotImplementedError
-
-    #: Env steps taken so far, evaluation excluded (an attribute or property of the subclass).
-    env_steps: int
-
-    @property
-    def policy(self) -> Any:
-        """The checkpoint's SB3 policy (None before there is one)."""
-        return getattr(self.checkpoint, "policy", None)
-
-    def _setup(self, task: str, demonstrations: Any, make_env: Callable[[str], Any], *,
-               total_timesteps: int, eval_every: int, eval_episodes: int,
-               expert_trajectories: Any, log_dir: str | os.PathLike | None,
-               log_formats: Sequence[str], seed: int, device: Any,
-               check_action_bounds: bool) -> Any:
-        """Task, seeds (``rng``, ``torch_gen``), logger, the env (``make_env(task_id)``), the
-        demos as checked ``Transitions`` (:attr:`demos`), the ``d_dtw`` reference and the
-        :class:`EvalTracker`; returns the env.
-
-        Raises:
-            ValueError: ``total_timesteps < 1`` or ``eval_every < 0``.
-            DatasetError: demos that do not fit the env's spaces.
-        """
-        import acgym
-        from baselines.common import as_trajectories, as_transitions
-
-        if int(total_timesteps) < 1:
-            raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
-        if int(eval_every) < 0:
-            raise ValueError(f"eval_every must be >= 0, got {eval_every}")
-        self.spec = acgym.get_task(task)
-        self.task = self.spec.id
-        self.seed = int(seed)
-        self.device = get_device(device)
-        self.rng = np.random.default_rng(self.seed)
-        th.manual_seed(self.seed)
-        self.torch_gen = th.Generator().manual_seed(self.seed)
-        self.total_timesteps = int(total_timesteps)
-        self.eval_every = int(eval_every)
-        self.log_dir = None if log_dir is None else os.fspath(log_dir)
-        self.logger: Logger = make_logger(self.log_dir, log_formats)
-        env = make_env(self.spec.id)
-        self.observation_space, self.action_space = env.observation_space, env.action_space
-        self.demos = as_transitions(demonstrations, self.observation_space, self.action_space,
-                                    check_action_bounds=check_action_bounds)
-        if expert_trajectories is None and not hasattr(demonstrations, "obs"):
-            expert_trajectories = as_trajectories(demonstrations)
-        self.expert_trajectories = expert_trajectories
-        self.tracker = EvalTracker(self.task, self.expert_trajectories,
-                                   n_episodes=eval_episodes, seed=self.seed,
-                                   log_dir=self.log_dir, logger=self.logger,
-                                   save_best=self._save_best)
-        self._last_eval_step = 0
-        return env
-
-    def _set_budget(self, total_timesteps: int | None) -> None:
-        """A new env-step cap for ``train`` (None: keep the current one)."""
-        if total_timesteps is not None:
-            if int(total_timesteps) < 1:
-                raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
-            self.total_timesteps = int(total_timesteps)
-
-    def _save_best(self, path: str | None) -> None:
-        if path is not None and self.checkpoint is not None:
-            self.checkpoint.save(path)
-
-    def evaluate(self) -> dict[str, float]:
-        """Evaluate the policy now (keeps the best checkpoint); returns the summary."""
-        summary, _ = self.tracker.evaluate(self.checkpoint, self.env_steps)
-        self._last_eval_step = self.env_steps
-        return summary
-
-    def _evaluate_if_due(self) -> None:
-        if self.eval_every and self.env_steps - self._last_eval_step >= self.eval_every:
-            self.evaluate()
-
-    def _finish(self) -> bool:
-        """Evaluate at the last step unless just done (or never done), save
-        ``final_model.zip``; returns whether it evaluated."""
-        evaluated = self._last_eval_step != self.env_steps or self.tracker.best is None
-        if evaluated:
-            self.evaluate()
-        if self.log_dir is not None:
-            self.checkpoint.save(os.path.join(self.log_dir, "final_model.zip"))
-        return evaluated

@@ -1,7 +1,8 @@
 """The one registry of learners: method name -> (module, class, default constructor settings).
 
-The comparison runner and the ``acil`` command line look learners up here; ``baselines.LEARNERS``
-is the same mapping with the classes imported (name -> :class:`LearnerEntry`).
+The comparison runner and the ``acil`` command line look learners up here (``baselines.LEARNERS``
+is this mapping, name -> :class:`LearnerEntry`) and build a learner as
+``entry.cls(env, demonstrations, seed=seed, **entry.defaults, **settings)``.
 """
 
 from __future__ import annotations
@@ -38,6 +39,20 @@ class LearnerEntry:
     def cls(self) -> type:
         """The learner class (imported on first use)."""
         return getattr(importlib.import_module(self.module), self.class_name)
+
+    @property
+    def settings(self) -> tuple[str, ...]:
+        """The keyword settings the learner takes (besides ``env`` and ``demonstrations``)."""
+        from baselines.settings import known_settings
+
+        return tuple(k for k in known_settings(self.cls) if k not in ("env", "demonstrations"))
+
+    def check_settings(self, settings: dict[str, Any]) -> None:
+        """Raise :class:`~baselines.settings.UnknownSettingError` for a key of ``settings``
+        this learner does not take (the values are checked when the learner is built)."""
+        from baselines.settings import check_known
+
+        check_known(self.name, settings, self.settings)
 
 
 _ENTRIES = (

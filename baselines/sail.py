@@ -13,17 +13,17 @@ The generator is SB3 PPO (:class:`SAILPPO`) whose policy loss is mostly the scal
 plus a small clipped-surrogate term (``ppo_coef``). Before PPO starts the learner takes
 ``random_steps`` uniformly random actions (the IDM's first data), fits the IDM, and pretrains the
 policy mean on the prior (SAIL's ``pretrain_policy``); the policy is then frozen (value function
-only) for the first ``freeze_policy_steps`` PPO steps. Both warm-ups are scaled to the budget
-(4% each by default; SAIL's code freezes for 20 x 2048 steps). The authors' code pretrains ``h``
-on expert actions; here ``h`` never sees them, so SAIL learns from observations only.
+only) for the first ``freeze_policy_steps`` PPO steps. Both warm-ups default to 2,000 steps, 4%
+of the paper's 50K budget (SAIL's code freezes for 20 x 2048 steps). The authors' code pretrains
+``h`` on expert actions; here ``h`` never sees them, so SAIL learns from observations only.
 
 The best checkpoint is a PPO save: ``PPO.load("best_model.zip")`` restores the policy (with its
 observation normaliser) and nothing else is needed to run it.
 
 Example:
     >>> from baselines.sail import SAIL
-    >>> sail = SAIL("M+B", "acil/maze2d-expert-v0", log_dir="runs/sail")   # doctest: +SKIP
-    >>> sail.train()                                                       # doctest: +SKIP
+    >>> sail = SAIL("M+B", "acil/maze2d-expert-v0", seed=0)   # doctest: +SKIP
+    >>> sail.learn(50_000)                                    # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -37,20 +37,18 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3 import PPO
-from stable_baselines3.common.env_util import make_vec_env
 from torch import nn
 from torch.nn import functional as F
 
 from baselines.adversarial.common import RewardVecEnvWrapper, gradient_penalty, mlp
 from baselines.bco import InverseDynamicsModel
-from baselines.common import (
-    Standardizer,
-    TransitionStandardizer,
-    check_at_least,
-    normalizer_kwargs,
-    optimize,
-)
-from baselines.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_TOTAL_TIMESTEPS, OnlineLearner
+from baselines.common import Standardizer, TransitionStandardizer, normalizer_kwargs, optimize
+from baselines.envs import make_vec_env
+from baselines.learner import Learner
+from baselines.settings import at_least, check_sb3_kwargs, non_negative, positive
+
+#: Default random warm-up and frozen-policy steps (each 4% of the paper's 50K budget).
+DEFAULT_WARMUP_STEPS = 2000
 
 #: PPO defaults of the SAIL generator (SAIL's code: 2048-step batches, minibatch 128, 10 epochs).
 SAIL_PPO_DEFAULTS: dict[str, Any] = {"n_steps": 1024, "batch_size": 128, "n_epochs": 10,
@@ -173,10 +171,8 @@ class SAILPPO(PPO):
 
     def __init__(self, *args, prior_std: float = math.sqrt(0.005), ppo_coef: float = 1e-3,
                  **kwargs) -> None:
-        if not prior_std > 0:
-            raise ValueError(f"prior_std must be > 0, got {prior_std}")
-        if ppo_coef < 0:
-            raise ValueError(f"ppo_coef must be >= 0, got {ppo_coef}")
+        positive("SAILPPO", prior_std=prior_std)
+        non_negative("SAILPPO", ppo_coef=ppo_coef)
         self.prior_std = float(prior_std)
         self.ppo_coef = float(ppo_coef)
         self.prior_mean_fn: Callable[[th.Tensor], th.Tensor] | None = None
@@ -241,22 +237,29 @@ class SAILPPO(PPO):
 
 
 # --------------------------------------------------------------------------- learner
-class SAIL(OnlineLearner):
-    """SAIL from observations with an SB3 PPO generator in the task's constrained env.
+class SAIL(Learner):
+    """SAIL from observations with an SB3 PPO generator in the constrained env.
+
+    ``learn(total_timesteps)`` warms up once (random steps, model fits, policy pretraining),
+    then runs SAIL iterations (one PPO rollout and update, an IDM refit, critic steps) while a
+    whole rollout fits; the callback is called once per iteration.
 
     Args:
-        task: task id or label (its constrained env, projection mode).
+        env: an ACIL task id or label, a registered Gymnasium id or an env instance (behind
+            its constraint wrapper).
         demonstrations: expert or surrogate demos; only their states are used.
+        seed: seeds the env, nets and batches.
+        constraint: a constraint to enforce on ``env`` (``ActionConstraintWrapper``).
         gen_kwargs: :class:`SAILPPO` kwargs over :data:`SAIL_PPO_DEFAULTS`.
         policy_kwargs: PPO policy kwargs (default ``[64, 64]`` Tanh, the demo-statistics
             observation normaliser, ``log_std_init = log(prior_std)``).
-        n_envs: parallel envs.
+        n_envs: parallel envs (1 with an env instance).
         prior_std: ``sigma_p`` of the policy prior (action units).
         ppo_coef: weight of PPO's clipped surrogate in the policy loss.
-        random_steps: uniformly random env steps before PPO (IDM warm-up; default 4% of the
-            budget).
-        freeze_policy_steps: PPO env steps with the policy frozen (default 4% of the budget,
-            at least one rollout).
+        random_steps: uniformly random env steps before PPO (IDM warm-up; default 2,000, 4% of
+            the paper's 50K budget).
+        freeze_policy_steps: PPO env steps with the policy frozen (default: 2,000, at least one
+            rollout).
         vae_hidden, vae_latent, vae_beta: the beta-VAE (SAIL: 128, 128, 0.005).
         vae_steps, vae_lr: its Adam steps (batch ``batch_size``) and learning rate.
         idm_hidden, idm_lr: the IDM.
@@ -269,32 +272,31 @@ class SAIL(OnlineLearner):
         gp_coef: gradient-penalty weight (SAIL: 1).
         reward_scale: the reward's coefficient (SAIL: 0.1).
         batch_size: batch of the VAE, IDM and policy pretraining steps.
-        total_timesteps: env-step cap (default 50K); never exceeded (PPO in whole rollouts).
-        eval_every: env steps between evaluations (0: only at the end).
-        eval_episodes: episodes per evaluation.
-        expert_trajectories: demos for ``d_dtw`` (default the demonstrations).
-        log_dir: folder for ``progress.csv``, TensorBoard, ``evals.csv``, ``best_model.zip``,
-            ``final_model.zip``.
+        log_dir: folder for ``progress.csv`` and TensorBoard events.
         log_formats: SB3 logger formats.
-        seed: seeds the env, nets and batches.
         device: torch device.
+        verbose: 1 also prints the logger's table.
 
     Raises:
-        DatasetError: demos that do not fit the task.
-        ValueError: bad hyperparameters.
+        DatasetError: demos that do not fit the env.
+        SettingsError: bad settings.
     """
+
+    callback_unit = "iteration"
 
     def __init__(
         self,
-        task: str,
+        env: Any,
         demonstrations: Any,
         *,
+        seed: int = 0,
+        constraint: Any = None,
         gen_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         n_envs: int = 1,
         prior_std: float = math.sqrt(0.005),
         ppo_coef: float = 1e-3,
-        random_steps: int | None = None,
+        random_steps: int = DEFAULT_WARMUP_STEPS,
         freeze_policy_steps: int | None = None,
         vae_hidden: int = 128,
         vae_latent: int = 128,
@@ -313,31 +315,29 @@ class SAIL(OnlineLearner):
         gp_coef: float = 1.0,
         reward_scale: float = 0.1,
         batch_size: int = 256,
-        total_timesteps: int = DEFAULT_TOTAL_TIMESTEPS,
-        eval_every: int = 5000,
-        eval_episodes: int = DEFAULT_EVAL_EPISODES,
-        expert_trajectories: Any = None,
         log_dir: str | os.PathLike | None = None,
         log_formats: Sequence[str] = ("csv", "tensorboard"),
-        seed: int = 0,
         device: str | th.device = "auto",
+        verbose: int = 0,
     ) -> None:
-        check_at_least(1, n_envs=n_envs, total_timesteps=total_timesteps,
-                       batch_size=batch_size)
-        check_at_least(0, vae_steps=vae_steps, idm_warmup_steps=idm_warmup_steps,
-                       idm_steps=idm_steps, critic_steps=critic_steps,
-                       pretrain_policy_steps=pretrain_policy_steps, eval_every=eval_every)
-        if not prior_std > 0:
-            raise ValueError(f"prior_std must be > 0, got {prior_std}")
-        if gp_coef < 0 or vae_beta < 0:
-            raise ValueError(f"gp_coef and vae_beta must be >= 0, got {gp_coef}, {vae_beta}")
-        venv = self._setup(task, demonstrations,
-                           lambda env_id: make_vec_env(env_id, n_envs=int(n_envs),
-                                                       seed=int(seed)),
-                           total_timesteps=total_timesteps, eval_every=eval_every,
-                           eval_episodes=eval_episodes, expert_trajectories=expert_trajectories,
-                           log_dir=log_dir, log_formats=log_formats, seed=seed, device=device,
-                           check_action_bounds=False)
+        at_least("SAIL", 1, n_envs=n_envs, batch_size=batch_size, vae_hidden=vae_hidden,
+                 vae_latent=vae_latent)
+        at_least("SAIL", 0, vae_steps=vae_steps, idm_warmup_steps=idm_warmup_steps,
+                 idm_steps=idm_steps, critic_steps=critic_steps,
+                 pretrain_policy_steps=pretrain_policy_steps, random_steps=random_steps)
+        if freeze_policy_steps is not None:
+            at_least("SAIL", 0, freeze_policy_steps=freeze_policy_steps)
+        positive("SAIL", prior_std=prior_std, vae_lr=vae_lr, idm_lr=idm_lr,
+                 critic_lr=critic_lr)
+        non_negative("SAIL", ppo_coef=ppo_coef, gp_coef=gp_coef, vae_beta=vae_beta,
+                     reward_scale=reward_scale)
+        check_sb3_kwargs("SAIL", SAILPPO, gen_kwargs, policy_kwargs,
+                         managed=("prior_std", "ppo_coef"))
+        self._setup(env, seed=seed, constraint=constraint, device=device, log_dir=log_dir,
+                    log_formats=log_formats, verbose=verbose)
+        venv = make_vec_env(self.env_source, n_envs=int(n_envs), seed=self.seed)
+        self._set_demonstrations(demonstrations, venv.observation_space, venv.action_space,
+                                 check_action_bounds=False)
         self._e_obs = th.as_tensor(np.asarray(self.demos.obs), dtype=th.float32,
                                    device=self.device)
         self._e_next = th.as_tensor(np.asarray(self.demos.next_obs), dtype=th.float32,
@@ -367,22 +367,19 @@ class SAIL(OnlineLearner):
         pk: dict[str, Any] = {"net_arch": [64, 64], "log_std_init": math.log(prior_std)}
         pk.update(normalizer_kwargs(self.demos.obs))
         pk.update(policy_kwargs or {})
-        self.agent = RewardVecEnvWrapper(venv, self.reward_fn,
-                                         buffer_size=self.total_timesteps)
+        self.agent = RewardVecEnvWrapper(venv, self.reward_fn, buffer_size=None)
         self.ppo = SAILPPO("MlpPolicy", self.agent, policy_kwargs=pk, seed=self.seed,
                            device=self.device, verbose=0, prior_std=prior_std,
                            ppo_coef=ppo_coef, **kwargs)
         self.ppo.set_logger(self.logger)
         self.rollout = int(self.ppo.n_steps * self.ppo.n_envs)
-        self.random_steps = (int(0.04 * self.total_timesteps) if random_steps is None
-                             else int(random_steps))
-        self.freeze_policy_steps = (max(self.rollout, int(0.04 * self.total_timesteps))
+        self.random_steps = int(random_steps)
+        self.freeze_policy_steps = (max(self.rollout, DEFAULT_WARMUP_STEPS)
                                     if freeze_policy_steps is None else int(freeze_policy_steps))
-        if self.random_steps < 0 or self.freeze_policy_steps < 0:
-            raise ValueError("random_steps and freeze_policy_steps must be >= 0")
         self.iterations = 0
         self.warmed_up = False
         self.history: dict[str, list[dict[str, float]]] = {"vae": [], "idm": [], "critic": []}
+        self._t0: float | None = None
 
     # ----------------------------------------------------------------- reward and prior
     def reward_fn(self, obs: np.ndarray, acts: np.ndarray, next_obs: np.ndarray,
@@ -503,11 +500,13 @@ class SAIL(OnlineLearner):
         policy.set_training_mode(False)
         return float(loss.detach())
 
-    def collect_random(self, n_steps: int) -> int:
-        """``n_steps`` env steps (capped by the budget) of uniformly random actions; returns the
-        steps taken."""
+    def collect_random(self, n_steps: int, cap: int | None = None) -> int:
+        """``n_steps`` env steps (never beyond ``cap`` env steps in all) of uniformly random
+        actions; returns the steps taken."""
         n_envs = self.agent.num_envs
-        n = min(int(n_steps), self.total_timesteps - self.env_steps) // n_envs
+        if cap is not None:
+            n_steps = min(int(n_steps), int(cap) - self.env_steps)
+        n = int(n_steps) // n_envs
         if n <= 0:
             return 0
         self.agent.reset()
@@ -517,10 +516,11 @@ class SAIL(OnlineLearner):
             self.agent.step(acts.astype(np.float32))
         return n * n_envs
 
-    def warm_up(self) -> dict[str, float]:
-        """VAE fit, random steps, IDM fit, policy pretraining (once)."""
+    def warm_up(self, cap: int | None = None) -> dict[str, float]:
+        """VAE fit, random steps (never beyond ``cap`` env steps), IDM fit, policy pretraining
+        (once)."""
         stats = dict(self.fit_vae())
-        if self.collect_random(self.random_steps) > 0:
+        if self.collect_random(self.random_steps, cap) > 0:
             stats.update(self.fit_idm(self.idm_warmup_steps))
             self.ppo.prior_mean_fn = self.prior_mean
             stats["pretrain_mse"] = self.pretrain_policy()
@@ -529,13 +529,13 @@ class SAIL(OnlineLearner):
 
     # ----------------------------------------------------------------- protocol
     @property
-    def env_steps(self) -> int:
+    def num_timesteps(self) -> int:
         """Env steps taken so far (random warm-up and PPO; evaluation excluded)."""
         return self.agent.env_steps
 
     @property
     def checkpoint(self) -> PPO:
-        """The PPO generator (saved as the checkpoints)."""
+        """The PPO generator (saved by :meth:`save_policy` with its SB3 ``save``)."""
         return self.ppo
 
     def step(self) -> dict[str, float]:
@@ -550,15 +550,13 @@ class SAIL(OnlineLearner):
         self.iterations += 1
         return stats
 
-    def train(self, total_timesteps: int | None = None, progress: bool = False) -> SAIL:
-        """Warm up (once), then SAIL iterations until the env-step cap; returns self."""
-        self._set_budget(total_timesteps)
-        t0 = time.time()
+    def _learn(self, target: int, callback: Any) -> None:
+        self._t0 = time.time() if self._t0 is None else self._t0
         if not self.warmed_up:
-            stats = self.warm_up()
+            stats = self.warm_up(cap=target)
             for key, value in stats.items():
                 self.logger.record(f"sail/{key}", value)
-        while self.env_steps + self.rollout <= self.total_timesteps:
+        while self.env_steps + self.rollout <= target:
             stats = self.step()
             for key, value in stats.items():
                 self.logger.record(f"sail/{key}", value)
@@ -567,23 +565,29 @@ class SAIL(OnlineLearner):
                 self.logger.record("rollout/true_ep_rew_mean", float(np.mean(true)))
             self.logger.record("time/env_steps", self.env_steps)
             self.logger.record("time/iterations", self.iterations)
-            self.logger.record("time/fps", self.env_steps / max(time.time() - t0, 1e-9))
-            self._evaluate_if_due()
-            self.logger.dump(self.env_steps)
-            if progress:
-                print(f"sail iter {self.iterations} steps {self.env_steps} gap "
-                      f"{stats['critic_gap']:.3f} idm {stats['idm_error']:.2e} "
-                      f"({time.time() - t0:.0f}s)", flush=True)
-        if self._finish():
-            self.logger.dump(self.env_steps)
-        return self
+            self.logger.record("time/fps", self.env_steps / max(time.time() - self._t0, 1e-9))
+            keep_going = callback.on_step()
+            self._dump_logs(self.env_steps)
+            if not keep_going:
+                break
 
-    @staticmethod
-    def load_policy(path: str | os.PathLike, device: str | th.device = "cpu") -> PPO:
+    @classmethod
+    def _load_checkpoint(cls, path: str, device: Any) -> PPO:
         """A saved SAIL checkpoint as an SB3 ``PPO`` (has ``predict``)."""
         return PPO.load(path, device=device)
 
-    def close(self) -> None:
-        """Close the envs and the logger."""
-        self.agent.close()
-        self.logger.close()
+    def set_logger(self, logger) -> None:
+        """Record to ``logger`` (the generator too)."""
+        self.logger = logger
+        self.ppo.set_logger(logger)
+
+    def get_env(self) -> RewardVecEnvWrapper:
+        """The generator's (reward-wrapped) VecEnv."""
+        return self.agent
+
+    def _device_holders(self) -> list[Any]:
+        return [self.ppo, self.ppo.rollout_buffer]
+
+    def _set_device(self, device) -> None:
+        super()._set_device(device)
+        self._e_obs, self._e_next = self._e_obs.to(device), self._e_next.to(device)

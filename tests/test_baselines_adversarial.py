@@ -9,8 +9,10 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.env_util import make_vec_env
 
 import acgym.datasets as d
-from baselines.adversarial import AIRL, GAIL, GAIfO, RewardVecEnvWrapper
+from baselines.adversarial import AIRL, GAIL, AdversarialTrainer, GAIfO, RewardVecEnvWrapper
 from baselines.adversarial.common import ShapedRewardNet
+from baselines.callbacks import EvalCallback
+from baselines.settings import SettingsError, UnknownSettingError
 
 torch.set_num_threads(1)
 
@@ -23,8 +25,7 @@ def demos():
 
 
 def make(cls, demos, tmp_path=None, **kwargs):
-    defaults = dict(gen_kwargs=SMALL_PPO, total_timesteps=512, eval_every=0, eval_episodes=1,
-                    log_formats=["csv"], seed=0, demo_batch_size=128,
+    defaults = dict(gen_kwargs=SMALL_PPO, log_formats=["csv"], seed=0, demo_batch_size=128,
                     log_dir=None if tmp_path is None else tmp_path / cls.__name__)
     defaults.update(kwargs)
     return cls("M+B", demos, **defaults)
@@ -69,7 +70,7 @@ def test_discriminator_learns(cls, demos):
 
 
 def test_discriminator_inputs(demos):
-    gail, gaifo, airl = (make(c, demos[:2], total_timesteps=256) for c in (GAIL, GAIfO, AIRL))
+    gail, gaifo, airl = (make(c, demos[:2]) for c in (GAIL, GAIfO, AIRL))
     assert (gail.reward_net.use_action, gail.reward_net.use_next_state) == (True, False)
     assert (gaifo.reward_net.use_action, gaifo.reward_net.use_next_state) == (False, True)
     assert isinstance(airl.reward_net, ShapedRewardNet)
@@ -95,12 +96,14 @@ def test_discriminator_inputs(demos):
         t.close()
 
 
-def test_train_respects_cap_logs_and_keeps_best(demos, tmp_path):
-    trainer = make(GAIL, demos, tmp_path, total_timesteps=600, eval_every=256)
-    trainer.train()
-    assert trainer.env_steps == 512  # two PPO rollouts of 256; a third would pass 600
+def test_learn_respects_cap_logs_and_keeps_best(demos, tmp_path):
+    trainer = make(GAIL, demos, tmp_path)
     folder = tmp_path / "GAIL"
-    for name in ("progress.csv", "evals.csv", "best_model.zip", "final_model.zip"):
+    callback = EvalCallback(n_eval_episodes=1, eval_freq=256, log_path=folder,
+                            best_model_save_path=folder)
+    assert trainer.learn(600, callback=callback) is trainer
+    assert trainer.env_steps == 512  # two PPO rollouts of 256; a third would pass 600
+    for name in ("progress.csv", "evals.csv", "best_model.zip"):
         assert (folder / name).exists(), name
     evals = np.genfromtxt(folder / "evals.csv", delimiter=",", names=True)
     assert list(np.atleast_1d(evals["step"])) == [256, 512]
@@ -109,39 +112,67 @@ def test_train_respects_cap_logs_and_keeps_best(demos, tmp_path):
     best = PPO.load(folder / "best_model.zip", device="cpu")
     action, _ = best.predict(demos[0].obs[0], deterministic=True)
     assert action.shape == (2,)
-    assert trainer.tracker.best["step"] in (256.0, 512.0)
+    assert callback.tracker.best["step"] in (256.0, 512.0)
+    assert AdversarialTrainer.load_policy(folder / "best_model.zip").__class__ is PPO
     trainer.close()
 
 
-def test_sac_generator(demos):
-    trainer = make(GAIfO, demos, gen_algo="sac", total_timesteps=300,
+def test_sac_generator(demos, tmp_path):
+    trainer = make(GAIfO, demos, gen_algo="sac",
                    gen_kwargs={"learning_starts": 100, "batch_size": 64},
                    gen_train_timesteps=150,
                    policy_kwargs={"net_arch": [32, 32]})
     assert isinstance(trainer.gen_algo, SAC)
-    trainer.train()
+    trainer.learn(300)
     assert trainer.env_steps == 300 and trainer.rounds == 2
-    airl = make(AIRL, demos, gen_algo="sac", total_timesteps=100,
+    trainer.save_policy(tmp_path / "gen.zip")  # loaded by the generator's own SB3 class
+    assert type(AdversarialTrainer.load_policy(tmp_path / "gen.zip")) is SAC
+    airl = make(AIRL, demos, gen_algo="sac",
                 gen_kwargs={"learning_starts": 50, "batch_size": 32},
                 policy_kwargs={"net_arch": [32, 32]})
-    airl.train()
+    airl.learn(100)
     assert airl.env_steps == 100 and np.isfinite(airl.disc_history[-1]["disc_loss"])
     trainer.close()
     airl.close()
 
 
 def test_errors(demos):
-    with pytest.raises(ValueError, match="unknown generator 'td4'"):
+    with pytest.raises(SettingsError, match="GAIL: unknown generator 'td4'"):
         make(GAIL, demos[:1], gen_algo="td4")
-    with pytest.raises(ValueError, match="total_timesteps must be >= 1"):
-        make(GAIL, demos[:1], total_timesteps=0)
-    from acgym.errors import DatasetError, UnknownTaskError
+    with pytest.raises(SettingsError, match="total_timesteps must be an integer >= 1"):
+        make(GAIL, demos[:1]).learn(0)
+    from acgym.errors import DatasetError
 
-    with pytest.raises(UnknownTaskError):
+    with pytest.raises(SettingsError, match="unknown env 'Z\\+Z'"):
         GAIL("Z+Z", demos[:1])
     hopper_like = [d.Trajectory(obs=np.zeros((3, 11)), acts=np.zeros((2, 3)))]
     with pytest.raises(DatasetError, match="observation space"):
         make(GAIL, hopper_like)
+
+
+def test_settings_are_checked_before_any_work(demos, monkeypatch):
+    """Unknown keywords (the learner's, or inside gen_kwargs / policy_kwargs for the SB3
+    classes) and out-of-range values fail before the env is built."""
+    import baselines.adversarial.common as common
+
+    monkeypatch.setattr(common, "make_vec_env", lambda *a, **k: pytest.fail("env built"))
+    cases = [
+        (dict(disc_hiden=(8,)), UnknownSettingError, "did you mean 'disc_hidden'"),
+        (dict(gen_kwargs={"n_stepz": 64}), UnknownSettingError,
+         r"GAIL gen_kwargs \(PPO\): unknown keyword\(s\) \['n_stepz'\]; did you mean 'n_steps'"),
+        (dict(gen_kwargs={"n_steps": 0}), SettingsError, "n_steps must be an integer >= 1"),
+        (dict(gen_kwargs={"seed": 3}), UnknownSettingError, "gen_kwargs may not set"),
+        (dict(gen_algo="sac", gen_kwargs={}, policy_kwargs={"netarch": [8]}), UnknownSettingError,
+         r"policy_kwargs \(SACPolicy\)"),
+        (dict(demo_batch_size=0), SettingsError, "demo_batch_size must be an integer >= 1"),
+        (dict(disc_lr=0.0), SettingsError, "disc_lr must be a finite number > 0"),
+        (dict(seed=-1), SettingsError, "seed must be an integer >= 0"),
+    ]
+    for settings, error, match in cases:
+        with pytest.raises(error, match=match):
+            make(GAIL, demos[:1], **settings)
+    with pytest.raises(SettingsError, match="AIRL: reward_net must be a ShapedRewardNet"):
+        make(AIRL, demos[:1], reward_net=torch.nn.Linear(2, 1))
 
 
 def test_hopper_with_hand_made_demos():
@@ -151,11 +182,11 @@ def test_hopper_with_hand_made_demos():
                           acts=rng.uniform(-0.9, 0.9, size=(20, 3)), terminal=False)
              for _ in range(3)]
     trainer = GAIfO("H+B", demos, gen_kwargs={"n_steps": 128, "batch_size": 64, "n_epochs": 1},
-                    total_timesteps=128, eval_every=0, eval_episodes=1, log_formats=["csv"],
-                    demo_batch_size=32)
-    trainer.train()
+                    log_formats=["csv"], demo_batch_size=32)
+    callback = EvalCallback(n_eval_episodes=1, eval_freq=0)
+    trainer.learn(128, callback=callback)
     assert trainer.env_steps == 128
-    best = trainer.tracker.best
+    best = callback.tracker.best
     assert np.isnan(best["success_mean"]) and best["score"] == best["return_mean"]
     assert best["d_dtw_mean"] > 0
     trainer.close()

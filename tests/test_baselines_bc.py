@@ -1,4 +1,5 @@
-"""baselines.bc: the loss falls, the clone matches the expert, save/load, input errors."""
+"""baselines.bc: the loss falls, the clone matches the expert, learn / predict / save / load in
+the learners' shape (and the older spaces form), input errors."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from acgym.datasets import Trajectory
 from acgym.errors import DatasetError
 from baselines.bc import BC
 from baselines.common import ObsNormalizer
+from baselines.settings import SettingsError, UnknownSettingError
 
 torch.set_num_threads(1)
 
@@ -48,7 +50,7 @@ def test_clone_matches_expert_better_than_at_init(trained):
 def test_save_load_round_trip(trained, maze, tmp_path):
     bc, _, _, _ = trained
     path = tmp_path / "sub" / "bc_policy.zip"
-    bc.save(path)
+    bc.save_policy(path)
     obs = maze.trajectories[90].obs
     expected, _ = bc.policy.predict(obs, deterministic=True)
     for loaded in (BC.load_policy(path), ActorCriticPolicy.load(str(path), device="cpu")):
@@ -157,8 +159,59 @@ def test_cli_passes_bc_settings_and_names_unknown_ones(tmp_path, capsys):
             "--device", "cpu", "--out", str(out)]
     assert main(base + ["--bc", "obs_noise=0.1", "--bc", "batch_size=32"]) == 0
     assert out.exists()
-    with pytest.raises(ValueError, match="batch_size must be >= 1"):  # the settings reach BC
-        main(base + ["--bc", "batch_size=0"])
+    capsys.readouterr()
+    assert main(base + ["--bc", "batch_size=0"]) == 2  # the settings reach BC, which checks them
+    assert "BC: batch_size must be an integer >= 1, got 0" in capsys.readouterr().err
     assert main(base + ["--bc", "obs_nois=0.1"]) == 2
     err = capsys.readouterr().err
     assert "unknown BC setting(s) ['obs_nois']" in err and "obs_noise" in err
+    # what `acil bc` saved (the whole BC) is what `acil evaluate` reads
+    assert isinstance(BC.load_policy(out, device="cpu"), ActorCriticPolicy)
+
+
+def test_learn_is_train_by_batches_and_resumes_exactly(maze, tmp_path):
+    """learn(n) counts gradient steps; learn(a) + save/load + learn(b) == learn(a + b), bit for
+    bit (BC draws only from its own seeded generator)."""
+    demos = maze.trajectories[:4]
+    by_train = BC(maze.observation_space, maze.action_space, demos, seed=2, batch_size=64,
+                  obs_noise=0.1)
+    by_train.train(n_batches=30)
+    straight = BC("M+B", demos, seed=2, batch_size=64, obs_noise=0.1).learn(30)
+    assert straight.num_timesteps == 30 and straight.env_steps == 0
+    vector = straight.policy.parameters_to_vector()
+    np.testing.assert_array_equal(by_train.policy.parameters_to_vector(), vector)
+    # 7 is inside the first epoch and 30 two epochs on: the rest of an epoch carries over
+    first = BC("M+B", demos, seed=2, batch_size=64, obs_noise=0.1).learn(7)
+    assert 7 < first.batches_per_epoch < 15
+    first.save(tmp_path / "bc")  # as SB3: ".zip" added
+    resumed = BC.load(tmp_path / "bc").learn(23)
+    assert resumed.num_timesteps == 30
+    np.testing.assert_array_equal(resumed.policy.parameters_to_vector(), vector)
+    action, state = resumed.predict(demos[0].obs[0])
+    assert action.shape == (2,) and state is None
+
+
+def test_learn_calls_the_callback_each_gradient_step(maze):
+    calls = []
+    bc = BC("ACIL/Maze2d-MB-v0", maze.trajectories[:2], batch_size=32)
+    bc.learn(7, callback=lambda _locals, _globals: calls.append(bc.num_timesteps) or True)
+    assert calls == list(range(1, 8))
+    stop = BC("M+B", maze.trajectories[:2], batch_size=32)
+    stop.learn(50, callback=lambda *_: stop.num_timesteps < 4)
+    assert stop.num_timesteps == 4
+
+
+def test_settings_errors(maze):
+    demos = maze.trajectories[:1]
+    with pytest.raises(UnknownSettingError, match=r"BC: unknown setting\(s\) \['batchsize'\]; "
+                       "did you mean 'batch_size'"):
+        BC("M+B", demos, batchsize=3)
+    for bad, match in (({"batch_size": 0}, "batch_size must be an integer >= 1, got 0"),
+                       ({"lr": -1.0}, "lr must be a finite number > 0"),
+                       ({"l2_weight": -1.0}, "l2_weight must be a finite number >= 0")):
+        with pytest.raises(SettingsError, match=match):
+            BC("M+B", demos, **bad)
+    with pytest.raises(SettingsError, match="unknown env 'NoSuchEnv-v9'"):
+        BC("NoSuchEnv-v9", demos)
+    with pytest.raises(SettingsError, match="total_timesteps must be an integer >= 1"):
+        BC("M+B", demos).learn(0)

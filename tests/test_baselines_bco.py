@@ -8,7 +8,10 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 import acgym.datasets as d
+from acgym.errors import ACILError
 from baselines.bco import BCO
+from baselines.callbacks import EvalCallback
+from baselines.settings import SettingsError, UnknownSettingError
 
 torch.set_num_threads(1)
 
@@ -20,7 +23,7 @@ def demos():
 
 def make(demos, **kwargs):
     defaults = dict(pre_demo_steps=400, alpha=0.5, idm_batches=150, bc_epochs=1,
-                    total_timesteps=800, eval_episodes=1, log_formats=["csv"], seed=0)
+                    log_formats=["csv"], seed=0)
     defaults.update(kwargs)
     return BCO("M+B", demos, **defaults)
 
@@ -34,9 +37,9 @@ def test_collect_records_applied_actions(demos):
     assert np.all(np.abs(data["acts"]) <= 0.1 + 1e-6)
     assert np.mean(np.isclose(np.abs(data["acts"]), 0.1)) > 0.5
     np.testing.assert_array_equal(data["obs"][1:], data["next_obs"][:-1])
-    # the budget caps collection
-    assert bco.collect(10_000) == 500 and bco.env_steps == 800
-    assert bco.collect(5) == 0
+    # a cap on the env steps in all cuts collection
+    assert bco.collect(10_000, cap=800) == 500 and bco.env_steps == 800
+    assert bco.collect(5, cap=800) == 0
 
 
 def test_idm_error_falls(demos):
@@ -51,12 +54,16 @@ def test_idm_error_falls(demos):
     bco.close()
 
 
-def test_train_loop_and_checkpoints(demos, tmp_path):
+def test_learn_loop_and_checkpoints(demos, tmp_path):
     bco = make(demos, log_dir=tmp_path / "bco")
-    bco.train()
+    with pytest.raises(ACILError, match="no policy yet"):
+        bco.predict(demos[0].obs[0])
+    callback = EvalCallback(n_eval_episodes=1, eval_freq=1, log_path=tmp_path / "bco",
+                            best_model_save_path=tmp_path / "bco")  # once per iteration
+    bco.learn(800, callback=callback)
     assert bco.env_steps == 800 and bco.iterations == 3  # 400 pre-demo + 2 x 200
-    assert len(bco.tracker.history) == 3
-    for name in ("progress.csv", "evals.csv", "best_model.zip", "final_model.zip"):
+    assert len(callback.tracker.history) == 3
+    for name in ("progress.csv", "evals.csv", "best_model.zip"):
         assert (tmp_path / "bco" / name).exists(), name
     policy = ActorCriticPolicy.load(str(tmp_path / "bco" / "best_model.zip"), device="cpu")
     action, _ = policy.predict(demos[0].obs[0], deterministic=True)
@@ -65,7 +72,10 @@ def test_train_loop_and_checkpoints(demos, tmp_path):
 
 
 def test_errors(demos):
-    with pytest.raises(ValueError, match="alpha must be > 0"):
+    with pytest.raises(SettingsError, match="BCO: alpha must be a finite number > 0"):
         make(demos, alpha=0.0)
-    with pytest.raises(ValueError, match="pre_demo_steps must be >= 1"):
+    with pytest.raises(SettingsError, match="pre_demo_steps must be an integer >= 1"):
         make(demos, pre_demo_steps=0)
+    with pytest.raises(UnknownSettingError, match=r"BCO bc_kwargs: unknown setting\(s\) "
+                       r"\['batch'\]"):
+        make(demos, bc_kwargs={"batch": 32})

@@ -15,6 +15,7 @@ import acgym.datasets as d
 from acil.compare import CompareConfig, RunSpec, execute_run
 from baselines.cfil import CFIL
 from baselines.flows import MADE, MAF
+from baselines.settings import SettingsError
 
 torch.set_num_threads(1)
 
@@ -28,8 +29,7 @@ def demos():
 
 
 def make(demos, **kwargs):
-    defaults = dict(total_timesteps=600, eval_every=0, eval_episodes=1, log_formats=["csv"],
-                    seed=0, gen_kwargs={"learning_starts": 10_000},
+    defaults = dict(log_formats=["csv"], seed=0, gen_kwargs={"learning_starts": 10_000},
                     flow_update_every=10**6)
     defaults.update(kwargs)
     return CFIL("M+B", demos, **defaults)
@@ -69,7 +69,7 @@ def test_maf_fits_a_gaussian():
 
 def test_buffer_keeps_applied_actions_and_relabels(demos):
     cfil = make(demos)
-    cfil.train(300)  # random actions only (learning_starts not reached)
+    cfil.learn(300)  # random actions only (learning_starts not reached)
     assert cfil.env_steps == 300 and cfil.buffer.size() == 300
     batch = cfil.agent_batch(200)
     assert torch.all(batch["acts"].abs() <= 0.1 + 1e-6)  # projected onto |a_i| <= 0.1
@@ -84,7 +84,7 @@ def test_buffer_keeps_applied_actions_and_relabels(demos):
 @pytest.mark.parametrize("inputs", ["s", "sa"])
 def test_dv_loss_falls(demos, inputs):
     cfil = make(demos, inputs=inputs, flow_hidden=(64, 64))
-    cfil.train(400)
+    cfil.learn(400)
     before = cfil.dv_loss()
     for _ in range(15):
         cfil.update_flows()  # 10 Adam steps each, CFIL's update
@@ -121,19 +121,19 @@ def test_runner_smoke_and_save_load(method, tmp_path):
 
 
 def test_errors(demos):
-    with pytest.raises(ValueError, match="inputs must be one of"):
+    with pytest.raises(SettingsError, match="CFIL: inputs must be one of"):
         make(demos, inputs="sas")
-    with pytest.raises(ValueError, match="action_source"):
+    with pytest.raises(SettingsError, match="action_source"):
         make(demos, action_source="raw")
-    with pytest.raises(ValueError, match="replay_buffer_class"):
+    with pytest.raises(SettingsError, match="replay_buffer_class"):
         make(demos, gen_kwargs={"replay_buffer_class": object})
-    with pytest.raises(ValueError, match="tanh_scale"):
+    with pytest.raises(SettingsError, match="tanh_scale"):
         make(demos, tanh_scale=(0.0, 6.0))
 
 
 def test_save_load_round_trip(demos, tmp_path):
     cfil = make(demos, **TINY)
-    cfil.train(300)  # 100 SAC updates after 200 random steps, one flow update
+    cfil.learn(300)  # 100 SAC updates after 200 random steps, one flow update
     assert len(cfil.flow_history) == 1
     path = tmp_path / "model.zip"
     cfil.checkpoint.save(path)

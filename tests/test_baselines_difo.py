@@ -15,6 +15,7 @@ import acgym.datasets as d
 from acil.compare import CompareConfig, RunSpec, execute_run
 from baselines.diffusion import ConditionalDDPM, cosine_alphas_cumprod
 from baselines.difo import DIFO
+from baselines.settings import SettingsError
 
 torch.set_num_threads(1)
 
@@ -29,9 +30,8 @@ def demos():
 
 
 def make(demos, **kwargs):
-    defaults = dict(total_timesteps=600, eval_every=0, eval_episodes=1, log_formats=["csv"],
-                    seed=0, gen_kwargs={"learning_starts": 10_000}, disc_update_every=10**6,
-                    hidden=(128, 128, 128))
+    defaults = dict(log_formats=["csv"], seed=0, gen_kwargs={"learning_starts": 10_000},
+                    disc_update_every=10**6, hidden=(128, 128, 128))
     defaults.update(kwargs)
     return DIFO("M+B", demos, **defaults)
 
@@ -54,7 +54,7 @@ def test_cosine_schedule_and_shared_noise():
 
 def test_diffusion_and_bce_losses_fall(demos):
     difo = make(demos)
-    difo.train(500)  # random actions only
+    difo.learn(500)  # random actions only
     before = difo.disc_stats(1000)
     for _ in range(10):
         difo.train_disc(10)
@@ -90,15 +90,15 @@ def test_runner_smoke_and_save_load(tmp_path):
 
 
 def test_errors(demos):
-    with pytest.raises(ValueError, match="reward_t_range"):
+    with pytest.raises(SettingsError, match="reward_t_range"):
         make(demos, reward_t_range=(500, 2000))
-    with pytest.raises(ValueError, match="disc_update_steps must be >= 1"):
+    with pytest.raises(SettingsError, match="DIFO: disc_update_steps must be an integer >= 1"):
         make(demos, disc_update_steps=0)
 
 
 def test_save_load_round_trip(demos, tmp_path):
     difo = make(demos, **TINY)
-    difo.train(300)  # SAC updates after 200 random steps, discriminator every 50 steps
+    difo.learn(300)  # SAC updates after 200 random steps, discriminator every 50 steps
     assert len(difo.disc_history) == 6
     assert torch.all(difo.agent_batch(200)["acts"].abs() <= 0.1 + 1e-6)  # projected actions
     path = tmp_path / "model.zip"

@@ -15,6 +15,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 import acgym.datasets as d
 from acil.compare import CompareConfig, RunSpec, execute_run
 from baselines.opolo import OPOLO
+from baselines.settings import SettingsError
 
 torch.set_num_threads(1)
 
@@ -29,15 +30,14 @@ def demos():
 
 
 def make(demos, **kwargs):
-    defaults = dict(total_timesteps=600, eval_every=0, eval_episodes=1, log_formats=["csv"],
-                    seed=0, gen_kwargs={"learning_starts": 10_000})
+    defaults = dict(log_formats=["csv"], seed=0, gen_kwargs={"learning_starts": 10_000})
     defaults.update(kwargs)
     return OPOLO("M+B", demos, **defaults)
 
 
 def test_idm_and_discriminator_learn(demos):
     opolo = make(demos)
-    opolo.train(400)  # random actions only
+    opolo.learn(400)  # random actions only
     assert torch.all(opolo.agent_batch(100)["acts"].abs() <= 0.1 + 1e-6)
     idm = opolo.fit_idm(300)
     assert idm["idm_error"] < 0.2 * idm["idm_error_before"], idm
@@ -72,7 +72,7 @@ def test_critic_target_masks_terminal_transitions(demos):
 def test_inverse_action_term_pulls_the_actor(demos):
     opolo = make(demos, idm_coef=10.0, gen_kwargs={"learning_starts": 0, "batch_size": 64},
                  policy_kwargs={"net_arch": [64, 64]})
-    opolo.train(100)  # TD3 updates from the first step; no IDM yet
+    opolo.learn(100)  # TD3 updates from the first step; no IDM yet
     obs = opolo.expert["obs"][:64]
     target = torch.tensor([0.5, -0.5])
     opolo.algo.expert_sampler = lambda: (obs, target.expand(len(obs), 2))
@@ -111,15 +111,15 @@ def test_runner_smoke_and_save_load(tmp_path):
 
 
 def test_errors(demos):
-    with pytest.raises(ValueError, match="dice_alpha and idm_coef must be >= 0"):
+    with pytest.raises(SettingsError, match="OPOLO: idm_coef must be a finite number >= 0"):
         make(demos, idm_coef=-1.0)
-    with pytest.raises(ValueError, match="disc_update_every must be >= 1"):
+    with pytest.raises(SettingsError, match="disc_update_every must be an integer >= 1"):
         make(demos, disc_update_every=0)
 
 
 def test_save_load_round_trip(demos, tmp_path):
     opolo = make(demos, **TINY)
-    opolo.train(300)  # 100 TD3 updates after 200 random steps
+    opolo.learn(300)  # 100 TD3 updates after 200 random steps
     assert opolo.algo.expert_sampler is not None  # the IDM term is live
     path = tmp_path / "model.zip"
     opolo.checkpoint.save(path)

@@ -13,6 +13,7 @@ from stable_baselines3 import PPO
 import acgym.datasets as d
 from acil.compare import CompareConfig, RunSpec, execute_run
 from baselines.sail import SAIL
+from baselines.settings import SettingsError
 
 torch.set_num_threads(1)
 
@@ -27,8 +28,7 @@ def demos():
 
 
 def make(demos, **kwargs):
-    defaults = dict(TINY, total_timesteps=1024, eval_every=0, eval_episodes=1,
-                    log_formats=["csv"], seed=0)
+    defaults = dict(TINY, log_formats=["csv"], seed=0)
     defaults.update(kwargs)
     return SAIL("M+B", demos, **defaults)
 
@@ -107,9 +107,9 @@ def test_runner_smoke_and_save_load(demos, tmp_path):
 
 
 def test_errors(demos):
-    with pytest.raises(ValueError, match="prior_std must be > 0"):
+    with pytest.raises(SettingsError, match="SAIL: prior_std must be a finite number > 0"):
         make(demos, prior_std=0.0)
-    with pytest.raises(ValueError, match="critic_steps must be >= 0"):
+    with pytest.raises(SettingsError, match="critic_steps must be an integer >= 0"):
         make(demos, critic_steps=-1)
     sail = make(demos)
     from acgym.errors import ACILError
@@ -120,8 +120,8 @@ def test_errors(demos):
 
 
 def test_save_load_round_trip(demos, tmp_path):
-    sail = make(demos, total_timesteps=512)
-    sail.train()  # 256 random steps, one PPO rollout and update, the final evaluation
+    sail = make(demos)
+    sail.learn(512)  # 256 random steps, one PPO rollout and update
     assert sail.env_steps == 512 and sail.iterations == 1
     path = tmp_path / "model.zip"
     sail.checkpoint.save(path)

@@ -79,7 +79,7 @@ def test_runner_resumes(out, monkeypatch):
         assert (out / "runs/M-B/bc/original/seed0" / name).exists()
     # a restart runs nothing: every finished run is skipped, by the grid and by the run itself
     calls = []
-    monkeypatch.setattr(execute, "_train_bc", lambda *a: calls.append(a))
+    monkeypatch.setattr(execute, "_train", lambda *a: calls.append(a))
     assert runner.execute_run(RunSpec("M+B", "bc", "original", 0), cfg)["status"] == "skipped"
     executed = []
     real_execute = runner.execute_run
@@ -171,6 +171,35 @@ def test_cli(out, capsys):
     with pytest.raises(ACILError, match="no finished runs"):
         args = parse(["--out", str(out / "empty"), "--table-only"])
         args.func(args)
+
+
+def test_method_settings_reach_the_learner_and_are_checked(out):
+    args = parse(["--methods", "gail,bc", "--out", str(out), "--method-settings",
+                  "gail:gen_algo=sac", "--method-settings",
+                  'gail:gen_kwargs={"learning_starts": 10}', "--method-settings",
+                  "bc:batch_size=32"])
+    from acil.compare.cli import config_from_args
+
+    config = config_from_args(args)
+    assert config.method_kwargs == {"gail": {"gen_algo": "sac",
+                                             "gen_kwargs": {"learning_starts": 10}},
+                                    "bc": {"batch_size": 32}}
+    spec = RunSpec("M+B", "gail", "original", 0)
+    assert execute.learner_settings(spec, config)["gen_algo"] == "sac"  # over --generator
+    assert execute.learner_settings(RunSpec("M+B", "airl", "original", 0), config) == {
+        "gen_algo": "ppo"}
+    for bad, match in (("gail:gen_algoo=sac", r"gail: unknown setting\(s\) \['gen_algoo'\]; "
+                        "did you mean 'gen_algo'"),
+                       ("nosuch:x=1", "unknown method 'nosuch'"),
+                       ("dtwil:batch_size=3", "dtwil is BC on the surrogate data"),
+                       ("gail=sac", "METHOD:KEY=VALUE")):
+        with pytest.raises(ACILError, match=match):
+            config_from_args(parse(["--out", str(out), "--method-settings", bad]))
+    # a bad value fails the run (before it learns), not the grid
+    cfg = tiny(out, method_kwargs={"bc": {"batch_size": 0}})
+    status = runner.execute_run(RunSpec("M+B", "bc", "original", 0), cfg)
+    assert status["status"] == "failed" and "batch_size must be an integer >= 1" in \
+        status["error"]
 
 
 def test_ray_backend_error_without_ray(out, monkeypatch):

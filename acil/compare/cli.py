@@ -29,6 +29,37 @@ def _mapping(items: list[str] | None, flag: str) -> dict[str, str]:
     return out
 
 
+def method_settings(items: list[str] | None) -> dict[str, dict]:
+    """``["gail:gen_algo=sac", "bco:alpha=0.5"]`` -> ``{"gail": {"gen_algo": "sac"}, "bco":
+    {"alpha": 0.5}}`` (values read by :func:`acil.settings.parse_settings`), each key checked
+    against the learner's settings.
+
+    Raises:
+        ACILError: a malformed item, an unknown method, or a setting the learner does not take
+            (``UnknownSettingError``, naming the known ones).
+    """
+    from acil.settings import parse_settings
+    from baselines.registry import LEARNERS, get_learner
+
+    out: dict[str, dict] = {}
+    for item in items or []:
+        method, sep, pair = item.partition(":")
+        method = method.strip()
+        if not sep or not method or "=" not in pair:
+            raise ACILError(f"--method-settings takes METHOD:KEY=VALUE (e.g. --method-settings "
+                            f"gail:gen_algo=sac), got {item!r}")
+        if method == "dtwil":
+            raise ACILError("--method-settings: dtwil is BC on the surrogate data; give its "
+                            "settings as bc:KEY=VALUE")
+        if method not in LEARNERS:
+            raise ACILError(f"--method-settings: unknown method {method!r}; choose from "
+                            f"{', '.join(LEARNERS)}")
+        settings = parse_settings([pair], "--method-settings")
+        get_learner(method).check_settings(settings)
+        out.setdefault(method, {}).update(settings)
+    return out
+
+
 def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``compare`` on an ``argparse`` subparsers object; returns its parser."""
     p = subparsers.add_parser(
@@ -66,6 +97,10 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
                    "evaluations")
     p.add_argument("--generator", choices=["ppo", "sac"], default="ppo",
                    help="SB3 generator of GAIL, GAIfO and AIRL")
+    p.add_argument("--method-settings", action="append", metavar="METHOD:KEY=VALUE",
+                   help="a learner setting, e.g. gail:gen_algo=sac or "
+                   "'sail:gen_kwargs={\"n_steps\": 2048}' (repeatable; values are JSON, bare "
+                   "words strings; overrides --generator)")
     p.add_argument("--surrogate-dir", default=None, help="folder holding the DTWIL surrogate "
                    "datasets, one per task (<dir>/M-B/surrogate.hdf5, <dir>/M+B, ...)")
     p.add_argument("--surrogate", action="append", metavar="LABEL=PATH",
@@ -97,6 +132,7 @@ def config_from_args(args: argparse.Namespace):
         surrogates=_mapping(args.surrogate, "--surrogate"),
         surrogate_dir=args.surrogate_dir, workers=args.workers, backend=args.backend,
         ray_address=args.ray_address, log_formats=args.log_formats,
+        method_kwargs=method_settings(args.method_settings),
     )
 
 

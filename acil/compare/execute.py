@@ -30,64 +30,56 @@ def _write_json_atomic(path: Path, payload: dict) -> None:
         raise
 
 
-def _train_bc(spec: RunSpec, config: CompareConfig, train, experts, run_dir: Path):
-    from baselines.bc import BC
-    from baselines.protocol import EvalTracker, make_logger
-
-    logger = make_logger(run_dir, config.log_formats)
-    kwargs = dict(config.method_kwargs.get("bc", {}))
-    bc = BC(train.observation_space, train.action_space, train, seed=spec.seed, logger=logger,
-            **kwargs)
-    tracker = EvalTracker(spec.task, experts, n_episodes=config.eval_episodes, seed=spec.seed,
-                          log_dir=run_dir, logger=logger, save_best=bc.save,
-                          start_seed=config.validation_seed)
-    by_batches = config.bc_batches is not None
-    total = config.bc_batches if by_batches else config.bc_epochs
-    done = 0
-    while done < total:
-        n = min(config.bc_eval_every, total - done)
-        if by_batches:
-            bc.train(n_batches=n, log_every=10**9)
-        else:
-            bc.train(n_epochs=n, log_every=10**9)
-        done += n
-        tracker.evaluate(bc.policy, done)
-        logger.dump(bc.n_batches_trained)
-    bc.save(run_dir / "final_model.zip")
-    logger.close()
-    return {"env_steps": 0, "epochs" if not by_batches else "batches": done, "tracker": tracker,
-            "load": lambda p: BC.load_policy(p, device="cpu")}
+#: Learners that evaluate once per iteration (their callback unit), whatever ``eval_every``.
+_EVAL_EACH_ITERATION = ("bco",)
 
 
-def _train_online(spec: RunSpec, config: CompareConfig, train, experts, run_dir: Path):
-    from stable_baselines3 import PPO, SAC
+def learner_settings(spec: RunSpec, config: CompareConfig) -> dict[str, Any]:
+    """The constructor settings of a run's learner: the registry's defaults, the
+    ``--generator`` of the adversarial learners, then ``config.method_kwargs``.
 
-    from baselines.bc import BC
+    Raises:
+        UnknownSettingError: a setting the learner does not take.
+    """
     from baselines.registry import get_learner
 
     entry = get_learner(spec.method)
-    kwargs = {**entry.defaults, **config.method_kwargs.get(spec.method, {})}
-    common = dict(total_timesteps=config.total_timesteps, eval_episodes=config.eval_episodes,
-                  expert_trajectories=experts, log_dir=run_dir, log_formats=config.log_formats,
-                  seed=spec.seed)
-    if spec.method != "bco":  # BCO evaluates once per BCO(alpha) iteration
-        common["eval_every"] = config.eval_every
-    if spec.method in ("gail", "gaifo", "airl"):
-        kwargs.setdefault("gen_algo", config.generator)
-    cls = entry.cls
-    learner = cls(spec.task, train, **common, **kwargs)
-    if config.validation_seed is not None:
-        learner.tracker.start_seed = int(config.validation_seed)
-    if spec.method == "bco":
-        load = lambda p: BC.load_policy(p, device="cpu")  # noqa: E731
-    elif spec.method in ("gail", "gaifo", "airl"):
-        algo_cls = SAC if kwargs["gen_algo"] == "sac" else PPO
-        load = lambda p: algo_cls.load(p, device="cpu")  # noqa: E731
+    settings = {**entry.defaults, **config.method_kwargs.get(spec.method, {})}
+    if "gen_algo" in entry.settings:
+        settings.setdefault("gen_algo", config.generator)
+    entry.check_settings(settings)
+    return settings
+
+
+def _train(spec: RunSpec, config: CompareConfig, train, experts, run_dir: Path):
+    """Build the run's learner, learn with the protocol's :class:`EvalCallback`, save the
+    final policy; what :func:`execute_run` needs from it."""
+    from baselines.callbacks import EvalCallback
+    from baselines.registry import get_learner
+
+    entry = get_learner(spec.method)
+    learner = entry.cls(spec.task, train, seed=spec.seed, log_dir=run_dir,
+                        log_formats=config.log_formats, **learner_settings(spec, config))
+    step_unit = 1
+    if not entry.online:  # BC: gradient steps, in batches or in epochs
+        if config.bc_batches is not None:
+            budget, eval_freq = int(config.bc_batches), int(config.bc_eval_every)
+        else:
+            step_unit = learner.batches_per_epoch
+            budget = int(config.bc_epochs) * step_unit
+            eval_freq = int(config.bc_eval_every) * step_unit
     else:
-        load = lambda p: cls.load_policy(p, device="cpu")  # noqa: E731
-    learner.train()
+        budget = int(config.total_timesteps)
+        eval_freq = 1 if spec.method in _EVAL_EACH_ITERATION else int(config.eval_every)
+    # eval_env: the task id, so every evaluation builds its own env, as evaluate_policy does
+    callback = EvalCallback(spec.task, n_eval_episodes=config.eval_episodes, eval_freq=eval_freq,
+                            start_seed=config.validation_seed, expert_trajectories=experts,
+                            log_path=run_dir, best_model_save_path=run_dir, step_unit=step_unit)
+    learner.learn(budget, callback=callback)
+    learner.save_policy(run_dir / "final_model.zip")
     learner.close()
-    return {"env_steps": int(learner.env_steps), "tracker": learner.tracker, "load": load}
+    return {"env_steps": int(learner.env_steps), "tracker": callback.tracker,
+            "load": lambda p: entry.cls.load_policy(p, device="cpu")}
 
 
 def execute_run(spec: RunSpec, config: CompareConfig,
@@ -115,8 +107,7 @@ def execute_run(spec: RunSpec, config: CompareConfig,
     t0 = time.time()
     try:
         train, experts = load_data(spec, config)
-        trainer = _train_bc if spec.method == "bc" else _train_online
-        out = trainer(spec, config, train, experts, run_dir)
+        out = _train(spec, config, train, experts, run_dir)
         tracker = out["tracker"]
         policy = out["load"](str(run_dir / "best_model.zip"))
         final_seed = (FINAL_SEED_OFFSET + 1000 * spec.seed if config.test_seed is None

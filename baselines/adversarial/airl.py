@@ -14,6 +14,7 @@ policy gives the action that was executed, not the density of the projected dist
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -25,6 +26,7 @@ from baselines.adversarial.common import (
     ShapedRewardNet,
     policy_log_prob,
 )
+from baselines.settings import SettingsError
 
 
 class AIRL(AdversarialTrainer):
@@ -39,18 +41,19 @@ class AIRL(AdversarialTrainer):
 
     needs_log_prob = True
 
-    def __init__(self, task, demonstrations, *, disc_hidden: Sequence[int] = (256, 256),
-                 use_action: bool = True, reward_includes_log_pi: bool = False,
-                 **kwargs) -> None:
+    def __init__(self, env: Any, demonstrations: Any, *,
+                 disc_hidden: Sequence[int] = (256, 256), use_action: bool = True,
+                 reward_includes_log_pi: bool = False, **settings: Any) -> None:
         self.disc_hidden = tuple(disc_hidden)
         self.use_action = bool(use_action)
         self.reward_includes_log_pi = bool(reward_includes_log_pi)
-        super().__init__(task, demonstrations, **kwargs)
-        if not isinstance(self.reward_net, ShapedRewardNet):
-            raise ACILError(
-                f"AIRL needs a ShapedRewardNet (g + gamma h(s') - h(s)), got "
-                f"{type(self.reward_net).__name__}"
+        given = settings.get("reward_net")
+        if given is not None and not isinstance(given, ShapedRewardNet):
+            raise SettingsError(
+                f"AIRL: reward_net must be a ShapedRewardNet (g + gamma h(s') - h(s)), got "
+                f"{type(given).__name__}"
             )
+        super().__init__(env, demonstrations, **settings)
 
     def default_reward_net(self, observation_space, action_space) -> RewardNet:
         gamma = 0.99

@@ -22,6 +22,7 @@ The action the discriminator sees for generator samples is the *applied* action
 
 from __future__ import annotations
 
+import inspect
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -33,7 +34,6 @@ import torch as th
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
@@ -41,8 +41,10 @@ from torch import nn
 from torch.nn import functional as F
 
 from acgym.errors import ACILError
-from baselines.common import Standardizer, check_at_least, normalizer_kwargs
-from baselines.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_TOTAL_TIMESTEPS, OnlineLearner
+from baselines.common import Standardizer, normalizer_kwargs
+from baselines.envs import make_vec_env
+from baselines.learner import Learner
+from baselines.settings import SettingsError, at_least, check_sb3_kwargs, positive
 
 GENERATORS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 
@@ -72,18 +74,21 @@ class RewardVecEnvWrapper(VecEnvWrapper):
     reports it, else the action passed to ``step``); ``s'`` the true final observation of an
     episode that ended (``info["terminal_observation"]``), not the reset one. The original
     reward is kept in ``info["original_env_rew"]``; :attr:`env_steps` counts env steps
-    (``n_envs`` per ``step``).
+    (``n_envs`` per ``step``). Pickled, it keeps only the buffered transitions.
 
     Args:
         venv: the VecEnv (one Box observation).
         reward_fn: the learned reward.
-        buffer_size: generator transitions kept for the discriminator (newest first out last).
+        buffer_size: generator transitions kept for the discriminator (a ring: the oldest go
+            first); None keeps every transition (the arrays grow).
     """
 
-    def __init__(self, venv: VecEnv, reward_fn: RewardFn, buffer_size: int = 4096) -> None:
+    def __init__(self, venv: VecEnv, reward_fn: RewardFn, buffer_size: int | None = 4096
+                 ) -> None:
         super().__init__(venv)
         self.reward_fn = reward_fn
-        self.buffer_size = int(buffer_size)
+        self.growing = buffer_size is None
+        self.buffer_size = 1024 if buffer_size is None else int(buffer_size)
         obs_dim = int(np.prod(venv.observation_space.shape))
         act_dim = int(np.prod(venv.action_space.shape))
         self._buf = {"obs": np.zeros((self.buffer_size, obs_dim), np.float32),
@@ -97,6 +102,24 @@ class RewardVecEnvWrapper(VecEnvWrapper):
         self._actions: np.ndarray | None = None
         self.episode_true_returns: list[float] = []
         self._true_ret = np.zeros(venv.num_envs)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["class_attributes"]  # the class's members, rebuilt on unpickling
+        if not self._full:  # only the rows in use
+            state["_buf"] = {k: v[:self._pos].copy() for k, v in self._buf.items()}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        buf = state["_buf"]
+        if not state["_full"]:
+            rows = state["buffer_size"]
+            full = {k: np.zeros((rows, *v.shape[1:]), v.dtype) for k, v in buf.items()}
+            for k, v in buf.items():
+                full[k][:len(v)] = v
+            state["_buf"] = full
+        self.__dict__.update(state)
+        self.class_attributes = dict(inspect.getmembers(self.__class__))
 
     def reset(self) -> np.ndarray:
         obs = self.venv.reset()
@@ -138,12 +161,19 @@ class RewardVecEnvWrapper(VecEnvWrapper):
     def _store(self, obs, acts, next_obs, dones) -> None:
         for k in range(len(obs)):
             j = self._pos
+            if self.growing and j == self.buffer_size:
+                self._buf = {key: np.concatenate([v, np.zeros_like(v)])
+                             for key, v in self._buf.items()}
+                self.buffer_size *= 2
             self._buf["obs"][j] = obs[k]
             self._buf["acts"][j] = acts[k]
             self._buf["next_obs"][j] = next_obs[k]
             self._buf["dones"][j] = dones[k]
-            self._pos = (self._pos + 1) % self.buffer_size
-            self._full = self._full or self._pos == 0
+            if self.growing:
+                self._pos = j + 1
+            else:
+                self._pos = (j + 1) % self.buffer_size
+                self._full = self._full or self._pos == 0
 
     @property
     def n_buffered(self) -> int:
@@ -366,60 +396,77 @@ def policy_log_prob(policy: nn.Module, obs: th.Tensor, acts: th.Tensor) -> th.Te
 
 # --------------------------------------------------------------------------- trainer
 class _StopAtCap(BaseCallback):
-    """Stops an off-policy ``learn`` when the env-step cap is reached."""
+    """Stops an off-policy ``learn`` that would pass the env-step cap.
+
+    SB3 collects ``train_freq`` steps before each update without looking at its budget; this
+    stops a collection that reaches ``cap`` before its end (that step is then neither stored
+    nor trained on, as SB3 does when a callback stops it). A collection that ends at ``cap``
+    is left to finish, so the last step is stored and trained on.
+    """
 
     def __init__(self, venv: RewardVecEnvWrapper, cap: int) -> None:
         super().__init__()
         self.venv, self.cap = venv, cap
 
     def _on_step(self) -> bool:
-        return self.venv.env_steps < self.cap
+        if self.venv.env_steps < self.cap:
+            return True
+        from stable_baselines3.common.utils import should_collect_more_steps
+
+        return not should_collect_more_steps(self.locals["train_freq"],
+                                             self.locals["num_collected_steps"],
+                                             self.locals["num_collected_episodes"])
 
 
-class AdversarialTrainer(OnlineLearner):
+class AdversarialTrainer(Learner):
     """Base of GAIL, GAIfO and AIRL: an SB3 generator against a discriminator.
 
+    ``learn(total_timesteps)`` runs rounds (``gen_train_timesteps`` generator env steps, then
+    ``n_disc_updates_per_round`` discriminator steps) while a whole round fits; the callback is
+    called once per round.
+
     Args:
-        task: task id or label; the generator acts in its constrained env (projection).
+        env: an ACIL task id or label, a registered Gymnasium id or an env instance; the
+            generator acts in it behind the constraint wrapper (projection).
         demonstrations: expert or surrogate demos (``Dataset``, trajectories, ``Transitions``,
             an id or a path). Their actions are read only by discriminators that use actions.
+        seed: seeds the envs, generator, discriminator and batches.
+        constraint: a constraint to enforce on ``env`` (``ActionConstraintWrapper``).
         reward_net: the discriminator's net (default from :meth:`default_reward_net`).
         gen_algo: ``"ppo"`` (default), ``"sac"``, an SB3 algorithm class, or a built algorithm
             (its env is replaced by the reward-wrapped one).
         gen_kwargs: kwargs of the generator class, over :data:`GEN_DEFAULTS`.
         policy_kwargs: generator policy kwargs (default: net ``[64, 64]`` and an observation
             normaliser fit on the demos).
-        n_envs: parallel envs (``DummyVecEnv``).
+        n_envs: parallel envs (``DummyVecEnv``; 1 with an env instance).
         gen_train_timesteps: env steps per round (default: PPO ``n_steps * n_envs``, SAC 1000).
         n_disc_updates_per_round: discriminator steps per round.
         demo_batch_size: expert samples (and as many generator samples) per discriminator step.
         disc_lr: discriminator Adam learning rate.
         gen_replay_buffer_capacity: newest generator transitions the discriminator draws from
             (default ``gen_train_timesteps``).
-        total_timesteps: cap on env steps (default 50K); never exceeded.
-        eval_every: env steps between evaluations (0: only at the end).
-        eval_episodes: episodes per evaluation.
-        expert_trajectories: demos for ``d_dtw`` at evaluation (default the demonstrations
-            when they are trajectories).
-        log_dir: folder for ``progress.csv``, TensorBoard events, ``evals.csv``,
-            ``best_model.zip`` and ``final_model.zip`` (None: nothing written).
+        log_dir: folder for ``progress.csv`` and TensorBoard events (None: nothing written).
         log_formats: SB3 logger formats.
-        seed: seeds the envs, generator, discriminator and batches.
         device: torch device.
+        verbose: 1 also prints the logger's table.
 
     Raises:
-        DatasetError: demos that do not fit the task's spaces.
-        ValueError: bad hyperparameters.
+        DatasetError: demos that do not fit the env's spaces.
+        SettingsError: bad settings (``UnknownSettingError``: an unknown keyword, also inside
+            ``gen_kwargs`` / ``policy_kwargs``).
     """
 
     #: Whether :meth:`logits_expert_is_high` needs ``log pi(a|s)`` (AIRL).
     needs_log_prob = False
+    callback_unit = "round"
 
     def __init__(
         self,
-        task: str,
+        env: Any,
         demonstrations: Any,
         *,
+        seed: int = 0,
+        constraint: Any = None,
         reward_net: RewardNet | None = None,
         gen_algo: str | type[BaseAlgorithm] | BaseAlgorithm = "ppo",
         gen_kwargs: dict[str, Any] | None = None,
@@ -430,24 +477,27 @@ class AdversarialTrainer(OnlineLearner):
         demo_batch_size: int = 256,
         disc_lr: float = 3e-4,
         gen_replay_buffer_capacity: int | None = None,
-        total_timesteps: int = DEFAULT_TOTAL_TIMESTEPS,
-        eval_every: int = 5000,
-        eval_episodes: int = DEFAULT_EVAL_EPISODES,
-        expert_trajectories: Any = None,
         log_dir: str | os.PathLike | None = None,
         log_formats: Sequence[str] = ("csv", "tensorboard"),
-        seed: int = 0,
         device: str | th.device = "auto",
+        verbose: int = 0,
     ) -> None:
-        check_at_least(1, n_envs=n_envs, n_disc_updates_per_round=n_disc_updates_per_round,
-                       demo_batch_size=demo_batch_size)
-        venv = self._setup(task, demonstrations,
-                           lambda env_id: make_vec_env(env_id, n_envs=int(n_envs),
-                                                       seed=int(seed)),
-                           total_timesteps=total_timesteps, eval_every=eval_every,
-                           eval_episodes=eval_episodes, expert_trajectories=expert_trajectories,
-                           log_dir=log_dir, log_formats=log_formats, seed=seed, device=device,
-                           check_action_bounds=True)
+        owner = type(self).__name__
+        at_least(owner, 1, n_envs=n_envs, n_disc_updates_per_round=n_disc_updates_per_round,
+                 demo_batch_size=demo_batch_size)
+        positive(owner, disc_lr=disc_lr)
+        if gen_train_timesteps is not None:
+            at_least(owner, 1, gen_train_timesteps=gen_train_timesteps)
+        if gen_replay_buffer_capacity is not None:
+            at_least(owner, 1, gen_replay_buffer_capacity=gen_replay_buffer_capacity)
+        generator = resolve_generator(owner, gen_algo)
+        if generator is not None:
+            check_sb3_kwargs(owner, generator[0], gen_kwargs, policy_kwargs)
+        self._setup(env, seed=seed, constraint=constraint, device=device, log_dir=log_dir,
+                    log_formats=log_formats, verbose=verbose)
+        venv = make_vec_env(self.env_source, n_envs=int(n_envs), seed=self.seed)
+        self._set_demonstrations(demonstrations, venv.observation_space, venv.action_space,
+                                 check_action_bounds=True)
         self._demo_t = {k: th.as_tensor(np.asarray(getattr(self.demos, k)),
                                         dtype=th.float32, device=self.device)
                         for k in ("obs", "acts", "next_obs", "dones")}
@@ -468,14 +518,13 @@ class AdversarialTrainer(OnlineLearner):
             else:
                 gen_train_timesteps = 1000
         self.gen_train_timesteps = int(gen_train_timesteps)
-        if self.gen_train_timesteps < 1:
-            raise ValueError(f"gen_train_timesteps must be >= 1, got {gen_train_timesteps}")
         capacity = gen_replay_buffer_capacity or self.gen_train_timesteps
         self.venv_wrapped = RewardVecEnvWrapper(venv, self.reward_fn, buffer_size=capacity)
         self.gen_algo.set_env(self.venv_wrapped)
         self.gen_algo.set_logger(self.logger)
         self.rounds = 0
         self.disc_history: list[dict[str, float]] = []
+        self._t0: float | None = None
 
     # ----------------------------------------------------------------- construction
     def default_reward_net(self, observation_space, action_space) -> RewardNet:
@@ -485,21 +534,7 @@ class AdversarialTrainer(OnlineLearner):
     def _make_generator(self, gen_algo, gen_kwargs, policy_kwargs, venv) -> BaseAlgorithm:
         if isinstance(gen_algo, BaseAlgorithm):
             return gen_algo
-        if isinstance(gen_algo, str):
-            key = gen_algo.lower()
-            if key not in GENERATORS:
-                raise ValueError(
-                    f"unknown generator {gen_algo!r}; use one of {sorted(GENERATORS)} or an SB3 "
-                    "algorithm class"
-                )
-            cls, defaults = GENERATORS[key], dict(GEN_DEFAULTS[key])
-        elif isinstance(gen_algo, type) and issubclass(gen_algo, BaseAlgorithm):
-            cls, defaults = gen_algo, {}
-            key = next((k for k, c in GENERATORS.items() if issubclass(gen_algo, c)), "")
-            defaults = dict(GEN_DEFAULTS.get(key, {}))
-        else:
-            raise TypeError(f"gen_algo must be 'ppo', 'sac', an SB3 class or an instance, got "
-                            f"{gen_algo!r}")
+        cls, defaults = resolve_generator(type(self).__name__, gen_algo)
         defaults.update(gen_kwargs or {})
         pk = {"net_arch": [64, 64] if cls is not SAC else [256, 256]}
         pk.update(normalizer_kwargs(self.demos.obs))
@@ -580,12 +615,12 @@ class AdversarialTrainer(OnlineLearner):
 
     # ----------------------------------------------------------------- generator
     @property
-    def env_steps(self) -> int:
+    def num_timesteps(self) -> int:
         """Env steps taken by the generator so far (evaluation excluded)."""
         return self.venv_wrapped.env_steps
 
-    def _round_size(self) -> int:
-        remaining = self.total_timesteps - self.env_steps
+    def _round_size(self, target: int) -> int:
+        remaining = target - self.env_steps
         if isinstance(self.gen_algo, OnPolicyAlgorithm):
             rollout = self.gen_algo.n_steps * self.gen_algo.n_envs
             size = max(rollout, self.gen_train_timesteps // rollout * rollout)
@@ -595,10 +630,12 @@ class AdversarialTrainer(OnlineLearner):
         n_envs = self.gen_algo.n_envs
         return min(self.gen_train_timesteps, remaining) // n_envs * n_envs
 
-    def train_gen(self, n_steps: int) -> None:
-        """Generator ``learn`` for ``n_steps`` env steps on the current learned reward."""
+    def train_gen(self, n_steps: int, target: int | None = None) -> None:
+        """Generator ``learn`` for ``n_steps`` env steps on the current learned reward (an
+        off-policy generator stops at ``target`` env steps, default ``env_steps + n_steps``)."""
+        cap = self.env_steps + int(n_steps) if target is None else int(target)
         callback = None if isinstance(self.gen_algo, OnPolicyAlgorithm) else _StopAtCap(
-            self.venv_wrapped, self.total_timesteps)
+            self.venv_wrapped, cap)
         # log_interval: the trainer dumps the logger once per round itself
         self.gen_algo.learn(total_timesteps=n_steps, reset_num_timesteps=False,
                             callback=callback, progress_bar=False, log_interval=10**9)
@@ -606,27 +643,16 @@ class AdversarialTrainer(OnlineLearner):
     # ----------------------------------------------------------------- protocol
     @property
     def checkpoint(self) -> BaseAlgorithm:
-        """The generator (saved as the checkpoints)."""
+        """The generator (saved by :meth:`save_policy` with its SB3 ``save``)."""
         return self.gen_algo
 
-    def train(self, total_timesteps: int | None = None, progress: bool = False
-              ) -> AdversarialTrainer:
-        """Alternate generator and discriminator until the env-step cap.
-
-        Args:
-            total_timesteps: cap on env steps of this trainer (default the constructor's).
-            progress: print one line per round.
-
-        Returns:
-            self.
-        """
-        self._set_budget(total_timesteps)
-        t0 = time.time()
+    def _learn(self, target: int, callback: Any) -> None:
+        self._t0 = time.time() if self._t0 is None else self._t0
         while True:
-            n = self._round_size()
+            n = self._round_size(target)
             if n <= 0:
                 break
-            self.train_gen(n)
+            self.train_gen(n, target)
             for _ in range(self.n_disc_updates_per_round):
                 stats = self.train_disc()
             self.rounds += 1
@@ -640,17 +666,58 @@ class AdversarialTrainer(OnlineLearner):
                 self.logger.record("rollout/ep_len_mean", float(np.mean([e["l"] for e in infos])))
             self.logger.record("time/env_steps", self.env_steps)
             self.logger.record("time/rounds", self.rounds)
-            self.logger.record("time/fps", self.env_steps / max(time.time() - t0, 1e-9))
-            self._evaluate_if_due()
-            self.logger.dump(self.env_steps)
-            if progress:
-                print(f"round {self.rounds} steps {self.env_steps} disc_loss "
-                      f"{stats['disc_loss']:.3f} acc {stats['disc_acc']:.2f}", flush=True)
-        if self._finish():
-            self.logger.dump(self.env_steps)
-        return self
+            self.logger.record("time/fps", self.env_steps / max(time.time() - self._t0, 1e-9))
+            keep_going = callback.on_step()
+            self._dump_logs(self.env_steps)
+            if not keep_going:
+                break
 
-    def close(self) -> None:
-        """Close the envs and the logger."""
-        self.venv_wrapped.close()
-        self.logger.close()
+    def set_logger(self, logger) -> None:
+        """Record to ``logger`` (the generator too)."""
+        self.logger = logger
+        self.gen_algo.set_logger(logger)
+
+    def get_env(self) -> RewardVecEnvWrapper:
+        """The generator's (reward-wrapped) VecEnv."""
+        return self.venv_wrapped
+
+    def _device_holders(self) -> list[Any]:
+        return [self.gen_algo, getattr(self.gen_algo, "replay_buffer", None),
+                getattr(self.gen_algo, "rollout_buffer", None)]
+
+    def _set_device(self, device) -> None:
+        super()._set_device(device)
+        self._demo_t = {k: v.to(device) for k, v in self._demo_t.items()}
+
+    @classmethod
+    def _load_checkpoint(cls, path: str, device: Any) -> BaseAlgorithm:
+        """The saved generator, loaded with its own SB3 class (``PPO.load``, ``SAC.load``)."""
+        from stable_baselines3.common.save_util import load_from_zip_file
+
+        data, _, _ = load_from_zip_file(path, device=device, load_data=True)
+        policy_class = (data or {}).get("policy_class")
+        algo = PPO if isinstance(policy_class, type) and issubclass(
+            policy_class, ActorCriticPolicy) else SAC
+        return algo.load(path, device=device)
+
+
+def resolve_generator(owner: str, gen_algo: Any) -> tuple[type[BaseAlgorithm], dict] | None:
+    """``(class, defaults)`` of a generator given by name or class (None for an instance).
+
+    Raises:
+        SettingsError: an unknown name or a wrong type.
+    """
+    if isinstance(gen_algo, BaseAlgorithm):
+        return None
+    if isinstance(gen_algo, str):
+        key = gen_algo.lower()
+        if key not in GENERATORS:
+            raise SettingsError(
+                f"{owner}: unknown generator {gen_algo!r}; gen_algo must be one of "
+                f"{sorted(GENERATORS)}, an SB3 algorithm class or an instance")
+        return GENERATORS[key], dict(GEN_DEFAULTS[key])
+    if isinstance(gen_algo, type) and issubclass(gen_algo, BaseAlgorithm):
+        key = next((k for k, c in GENERATORS.items() if issubclass(gen_algo, c)), "")
+        return gen_algo, dict(GEN_DEFAULTS.get(key, {}))
+    raise SettingsError(f"{owner}: gen_algo must be 'ppo', 'sac', an SB3 class or an instance, "
+                        f"got {gen_algo!r}")
