@@ -1,4 +1,4 @@
-"""DTWIL surrogate-demonstration generation (paper Algorithm 1), resumable.
+"""DTWIL surrogate-demonstration generation (paper Algorithm 1), resumable, on any constrained env.
 
 Each iteration picks the next expert trajectory (round robin), retrains the dynamics ensemble on
 the expert transitions plus every rollout so far, aligns one episode in the real constrained
@@ -6,19 +6,35 @@ env with :class:`~surrogate.planning.alignment.AlignmentController`, adds the ro
 model data, and keeps per expert trajectory the surrogate with the lowest DTW to it. The run
 stops when the environment-step budget is spent.
 
-A checkpoint is written after every alignment episode (``state.json``, ``model.npz``,
-``rollouts.npz``, ``surrogates.npz``; plain arrays and JSON, no pickle, each written atomically),
-and :func:`generate_surrogates` with ``resume=True`` continues from it. Every random choice is
-seeded from ``(seed, iteration)``, so an interrupted and resumed run equals an uninterrupted one.
+:class:`DTWIL` is the Python entry point, on an ACIL task or on any Gymnasium env with a Box
+action space wrapped in :class:`~acgym.wrappers.ActionConstraintWrapper`:
+
+    >>> import gymnasium as gym, acgym
+    >>> from surrogate import DTWIL, DTWILConfig
+    >>> env = gym.make("ACIL/Maze2d-MB-v0")
+    >>> demos = acgym.datasets.load("acil/maze2d-expert-v0").trajectories[:2]
+    >>> dtwil = DTWIL(env, demos, config=DTWILConfig.preset("quick", env), seed=0)
+    >>> result = dtwil.run(total_timesteps=300)                   # doctest: +SKIP
+    >>> result.save("surrogate.hdf5")                              # doctest: +SKIP
+
+With ``checkpoint_dir`` a checkpoint is written after every alignment episode (``state.json``,
+``model.npz``, ``rollouts.npz``, ``surrogates.npz``; plain arrays and JSON, no pickle, each
+written atomically, :mod:`surrogate.checkpoint`) and a later ``run`` continues from it. Every
+random choice is seeded from ``(seed, iteration)``, so an interrupted and resumed run equals an
+uninterrupted one. :func:`generate_surrogates` is the same loop for a config naming an ACIL task
+(what ``acil surrogate`` runs).
 """
 
 from __future__ import annotations
 
-import json
+import copy
 import math
+import os
 import time
-from dataclasses import asdict, dataclass, field, fields
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -27,250 +43,140 @@ import torch
 from acgym.datasets import Trajectory
 from acgym.dtw import dtw, metric_normalizer
 from acgym.errors import ACILError
-from acgym.io_utils import atomic_path
 from acgym.tasks import get_task
+from surrogate.checkpoint import (
+    RunState,
+    checkpoint_folder,
+    config_differences,
+    load_model_arrays,
+    load_rollouts,
+    read_state,
+    write_checkpoint,
+)
+from surrogate.config import (
+    ENV_PRESETS,
+    HOPPER_POSITION_WEIGHTED,
+    PROFILES,
+    ConfigError,
+    DTWILConfig,
+    ModelConfig,
+    make_config,
+)
 from surrogate.models import FallRiskModel, ProbabilisticEnsemble
-from surrogate.planning.alignment import AlignmentController, PlannerConfig
-from surrogate.planning.termination import termination_fn
+from surrogate.planning.alignment import AlignmentController
+from surrogate.planning.termination import termination_fn as task_termination_fn
+from surrogate.profiling import TIMER
+
+#: The per-env planner presets under their earlier name (:data:`surrogate.config.ENV_PRESETS`).
+TASK_PLANNER_DEFAULTS = ENV_PRESETS
+
+__all__ = ["DTWIL", "ConfigError", "DTWILConfig", "DTWILResult", "ENV_PRESETS",
+           "HOPPER_POSITION_WEIGHTED", "ModelConfig", "PROFILES", "TASK_PLANNER_DEFAULTS",
+           "align_episode", "generate_surrogates", "load_result", "load_rollouts", "make_config",
+           "reset_to_expert_start", "supports_initial_state"]
 
 
-@dataclass
-class ModelConfig:
-    """Dynamics ensemble and its training (PETS/mbrl-lib defaults)."""
-
-    ensemble_size: int = 5
-    hidden: int = 200
-    n_layers: int = 4
-    epochs: int = 50
-    """Maximum epochs per retraining (early stopping on held-out data ends most sooner)."""
-    patience: int = 5
-    batch_size: int = 256
-    lr: float = 1e-3
-
-
-@dataclass
-class DTWILConfig:
-    """One DTWIL run."""
-
-    task: str
-    """Task id or label, e.g. ``"ACIL/Maze2d-MB-v0"`` or ``"M+B"``."""
-    budget: int = 50_000
-    """Total real environment steps over all alignment episodes (paper: 50K)."""
-    seed: int = 0
-    episode_cap: float = 5.0
-    """An alignment episode stops after ``ceil(episode_cap * T_expert)`` steps at the latest
-    (it also stops when the expert trajectory is consumed or the env ends)."""
-    bound: float | tuple | None = None
-    """Constraint bound (default: the paper's)."""
-    device: str = "auto"
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
-    model: ModelConfig = field(default_factory=ModelConfig)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> DTWILConfig:
-        data = dict(data)
-        sections = {}
-        for name, section in (("planner", PlannerConfig), ("model", ModelConfig)):
-            values = dict(data.pop(name, {}))
-            known = {f.name for f in fields(section)}
-            unknown = sorted(set(values) - known)
-            if unknown:
-                raise ACILError(f"unknown {name} setting(s) {unknown}; choose from "
-                                f"{sorted(known)}")
-            if isinstance(values.get("state_indices"), list):
-                values["state_indices"] = tuple(values["state_indices"])
-            sections[name] = section(**values)
-        planner, model = sections["planner"], sections["model"]
-        if isinstance(data.get("bound"), list):
-            data["bound"] = tuple(data["bound"])
-        return cls(**data, planner=planner, model=model)
-
-
-#: Named settings. ``quick``: a few minutes on a laptop CPU (tests, ``acil demo``);
-#: ``medium``: about a tenth of the paper planner's cost per step, half its budget, for the
-#: MuJoCo tasks on a 2-core CPU (``docs/results/dtwil.md``); ``paper``: PETS-like planner at the
-#: paper's 50K budget.
-PROFILES: dict[str, dict] = {
-    "quick": {
-        "budget": 3000,
-        "planner": {"horizon": 10, "population": 100, "elites": 10, "cem_iterations": 3},
-        "model": {"ensemble_size": 5, "hidden": 64, "n_layers": 2, "epochs": 30},
-    },
-    "medium": {
-        "budget": 25_000,
-        "planner": {"horizon": 15, "population": 200, "elites": 20, "cem_iterations": 3},
-        "model": {"ensemble_size": 5, "hidden": 200, "n_layers": 3, "epochs": 30},
-    },
-    "paper": {"budget": 50_000},
-}
-
-
-#: Planner settings one base env needs whatever the profile (applied before the caller's
-#: overrides). Maze2d: control at 100 Hz and, under M+B, a tenth of the expert's acceleration, so
-#: a 10-step (0.1 s) lookahead barely tells candidates apart. With the simulator as the model a
-#: horizon of 10 fails demo 0 and 30 reaches its goal; demo 1 takes 553 steps at horizon 30 and
-#: 477 at 50. With the learned ensemble (quick profile, 50K steps, seed 0) the surrogates reach
-#: the goal in 26 % / 63 % / 83 % of the demos at horizons 10 / 30 / 50
-#: (``docs/results/dtwil_history.md``). Since the fifteenth session also smooth (beta 2) CEM
-#: samples, as Hopper: PETS' white noise averages out over a 50-step plan, so the surrogates
-#: drove softly (a fifth of their steps at the box) and timed out on long demos; with beta 2
-#: two thirds of their steps are at the box, they reach the goal more often and BC on them is
-#: ahead of projected BC on M+B (``docs/results/dtwil.md``, "Fifteenth session").
-#: Hopper: the setting of the best H+B and H+M runs (fifth and sixth sessions): 30 steps ahead,
-#: a termination penalty of 10 for plans predicted to fall, smooth (beta 2) CEM samples, and the
-#: DTW counting torso height and angle three times and each joint angle twice (the hopper falls
-#: when its pose drifts; velocities alone do not show that in time).
-#: Since the ninth session also the learned fall risk (weight 10, 60 steps ahead,
-#: ``surrogate.models.fall_risk``): with it the alignment episodes keep the hopper up for the
-#: whole 1000 steps and the surrogates return about twice as much on H+B and H+M.
-HOPPER_POSITION_WEIGHTED: tuple[int, ...] = (0, 0, 0, 1, 1, 1, 2, 2, 3, 3, 4, 4, 5, 6, 7, 8, 9, 10)
-TASK_PLANNER_DEFAULTS: dict[str, dict] = {
-    "ACIL/Maze2d-v0": {"horizon": 50, "noise_beta": 2.0},
-    "ACIL/Hopper-v0": {
-        "horizon": 30,
-        "termination_penalty": 10.0,
-        "noise_beta": 2.0,
-        "state_indices": list(HOPPER_POSITION_WEIGHTED),
-        "fall_risk_weight": 10.0,
-        "fall_risk_within": 60,
-    },
-}
-
-
-def make_config(task: str, profile: str = "paper", **overrides) -> DTWILConfig:
-    """A :class:`DTWILConfig` from a profile, the task's :data:`TASK_PLANNER_DEFAULTS` and
-    keyword overrides (nested dicts for ``planner`` and ``model``), later ones winning."""
-    if profile not in PROFILES:
-        raise ACILError(f"unknown profile {profile!r}; choose from {sorted(PROFILES)}")
-    base = json.loads(json.dumps(PROFILES[profile]))
-    base_id = get_task(task).base_id
-    base.setdefault("planner", {}).update(TASK_PLANNER_DEFAULTS.get(base_id, {}))
-    for key, value in overrides.items():
-        if key in ("planner", "model"):
-            base.setdefault(key, {}).update(value)
-        elif value is not None:
-            base[key] = value
-    return DTWILConfig.from_dict({"task": task, **base})
-
-
-def _config_differences(saved: dict, current: dict, prefix: str = "") -> list[str]:
-    """``"key: checkpoint X, now Y"`` for every setting that differs (nested dicts flattened
-    to ``planner.horizon`` and so on)."""
-    out = []
-    for key in sorted(set(saved) | set(current)):
-        a, b = saved.get(key), current.get(key)
-        if isinstance(a, dict) and isinstance(b, dict):
-            out += _config_differences(a, b, f"{prefix}{key}.")
-        elif a != b:
-            out.append(f"{prefix}{key}: checkpoint {a!r}, now {b!r}")
-    return out
-
-
-@dataclass
-class RunState:
-    """What a checkpoint holds besides arrays."""
-
-    iteration: int = 0
-    env_steps: int = 0
-    best_dtw: list = field(default_factory=list)
-    """Per expert trajectory: DTW of its best surrogate so far (``inf`` = none yet)."""
-    history: list = field(default_factory=list)
-    """One record per alignment episode."""
-
-
-# ---------------------------------------------------------------------- checkpoint i/o
-def _save_npz(path: Path, arrays: dict) -> None:
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-
-
-def _model_arrays(model: ProbabilisticEnsemble) -> dict:
-    return {k: v.detach().cpu().numpy() for k, v in model.state_dict().items()}
-
-
-def _load_model_arrays(model: ProbabilisticEnsemble, path: Path) -> None:
-    with np.load(path) as data:
-        model.load_state_dict({k: torch.as_tensor(data[k]) for k in data.files})
-
-
-def _trajs_to_arrays(trajs: dict[int, Trajectory]) -> dict:
-    out = {}
-    for i, t in trajs.items():
-        out[f"{i}/obs"], out[f"{i}/acts"] = t.obs, t.acts
-        out[f"{i}/rews"] = t.rews if t.rews is not None else np.zeros(len(t.acts))
-        out[f"{i}/terminal"] = np.array(t.terminal)
-    return out
-
-
-def _trajs_from_arrays(path: Path) -> dict[int, Trajectory]:
-    out: dict[int, Trajectory] = {}
-    with np.load(path) as data:
-        ids = sorted({int(k.split("/")[0]) for k in data.files})
-        for i in ids:
-            out[i] = Trajectory(obs=data[f"{i}/obs"], acts=data[f"{i}/acts"],
-                                rews=data[f"{i}/rews"], terminal=bool(data[f"{i}/terminal"]))
-    return out
-
-
-def load_rollouts(run_dir) -> list[Trajectory]:
-    """Every alignment episode of a DTWIL checkpoint folder (``OUT`` or ``OUT/dtwil``), in
-    the order they ran."""
-    run = Path(run_dir)
-    path = run / "rollouts.npz"
-    if not path.exists():
-        path = run / "dtwil" / "rollouts.npz"
-    if not path.exists():
-        raise ACILError(f"{run_dir} holds no DTWIL rollouts (no rollouts.npz in it or in its "
-                        "dtwil/ folder)")
-    return list(_trajs_from_arrays(path).values())
-
-
-# ---------------------------------------------------------------------- the algorithm
+# ---------------------------------------------------------------------- results
 @dataclass
 class DTWILResult:
+    """What a DTWIL run produced.
+
+    Attributes:
+        surrogates: expert trajectory index -> its lowest-DTW surrogate.
+        best_dtw: per expert trajectory, the DTW of its surrogate (``inf``: none yet).
+        state: iterations, env steps and one record per alignment episode.
+        config: the run's settings.
+        rollouts: every alignment episode, in the order they ran (``state.history[i]``
+            describes ``rollouts[i]``).
+        env_id: the env's id (the task's base env for an ACIL task), recorded in datasets.
+        constraint: the constraint every surrogate action satisfies (checked on export).
+        observation_space, action_space: the env's spaces (recorded in datasets; None: read
+            from ``env_id`` when exporting).
+    """
+
     surrogates: dict[int, Trajectory]
-    """Best surrogate per expert trajectory index."""
     best_dtw: list[float]
     state: RunState
     config: DTWILConfig
     rollouts: list[Trajectory] = field(default_factory=list)
-    """Every alignment episode, in the order they ran (``state.history[i]`` describes
-    ``rollouts[i]``)."""
+    env_id: str | None = None
+    constraint: Any = None
+    observation_space: Any = None
+    action_space: Any = None
+
+    def to_dataset(self, top_k: int = 1):
+        """The surrogates as an :class:`acgym.datasets.Dataset` (one per expert trajectory,
+        or the ``top_k`` lowest-DTW rollouts of each), every action checked feasible."""
+        from surrogate.export import surrogate_dataset
+
+        return surrogate_dataset(self, top_k=top_k)
+
+    def save(self, path: str | os.PathLike, top_k: int = 1, command: str | None = None,
+             experts_source: str = "the given demonstrations", overwrite: bool = True) -> Path:
+        """Write the surrogates to ``path``: a plain HDF5 file (``.hdf5``/``.h5``) or a Minari
+        dataset id (``namespace/name-vN``, under ``MINARI_DATASETS_PATH``)."""
+        from surrogate.export import save_surrogates
+
+        return save_surrogates(self, path, top_k=top_k, command=command,
+                               experts_source=experts_source, overwrite=overwrite)
 
 
 def load_result(run_dir) -> DTWILResult:
     """The :class:`DTWILResult` held by a DTWIL checkpoint folder (``OUT`` or ``OUT/dtwil``),
-    as :func:`generate_surrogates` returned it, without running anything."""
-    run = Path(run_dir)
-    if not (run / "state.json").exists() and (run / "dtwil" / "state.json").exists():
-        run = run / "dtwil"
-    if not (run / "state.json").exists():
-        raise ACILError(f"{run_dir} holds no DTWIL checkpoint (no state.json in it or in its "
-                        "dtwil/ folder)")
-    saved = json.loads((run / "state.json").read_text())
-    state = RunState(**saved["run"])
-    state.best_dtw = [math.inf if v is None else v for v in state.best_dtw]
-    surrogates = (_trajs_from_arrays(run / "surrogates.npz")
-                  if (run / "surrogates.npz").exists() else {})
-    rollouts = load_rollouts(run) if (run / "rollouts.npz").exists() else []
-    if len(rollouts) != len(state.history):
-        raise ACILError(f"{run}: {len(state.history)} episodes in state.json but "
-                        f"{len(rollouts)} rollouts in rollouts.npz; is the folder complete?")
-    return DTWILResult(surrogates, list(state.best_dtw), state,
-                       DTWILConfig.from_dict(saved["config"]), rollouts)
+    as the run returned it, without running anything."""
+    run = checkpoint_folder(run_dir)
+    config, state, surrogates, rollouts = read_state(run)
+    config = DTWILConfig.from_dict(config)
+    env_id = constraint = None
+    if config.task is not None:
+        spec = get_task(config.task)
+        env_id, constraint = spec.base_id, spec.make_constraint(config.bound)
+    return DTWILResult(surrogates, list(state.best_dtw), state, config, rollouts, env_id,
+                       constraint)
+
+
+# ---------------------------------------------------------------------- episodes
+def supports_initial_state(env: gym.Env) -> bool:
+    """Whether ``env`` can be reset to a given observation
+    (``reset(options={"initial_state": obs0})``), as its constraint wrapper says; False for
+    an env without one."""
+    try:
+        return bool(env.get_wrapper_attr("supports_initial_state"))
+    except AttributeError:
+        return False
 
 
 def reset_to_expert_start(env: gym.Env, expert: Trajectory, seed: int) -> np.ndarray:
     """Reset ``env`` to the expert's initial state: from its observation where the simulator
-    allows (Maze2d, Hopper, HalfCheetah), else by the demonstration's reset seed (Wipe)."""
-    try:
-        obs, _ = env.reset(seed=seed, options={"initial_state": expert.obs[0]})
+    allows (Maze2d, Hopper, HalfCheetah), else by the demonstration's reset seed (Wipe, a
+    user's env).
+
+    Which of the two is decided before resetting (:func:`supports_initial_state`), so that no
+    reset fails half-way (Gymnasium's passive env checker records the first reset, failed or
+    not, and its first ``step`` check breaks on a failed one).
+
+    Args:
+        env: the constrained env.
+        expert: the demonstration; ``expert.obs[0]`` is ``(obs_dim,)``.
+        seed: the reset seed where the env is restored from the observation.
+
+    Returns:
+        the first observation ``(obs_dim,)``, equal to ``expert.obs[0]`` to 1e-6.
+
+    Raises:
+        ACILError: the env cannot be restored from an observation and the demonstration has
+            no reset seed, or its seed does not reproduce its first observation.
+    """
+    if supports_initial_state(env):
+        with TIMER.phase("env/reset"):
+            obs, _ = env.reset(seed=seed, options={"initial_state": expert.obs[0]})
         return obs
-    except ACILError:
-        if expert.seed is None:
-            raise
-    obs, _ = env.reset(seed=expert.seed)
+    if expert.seed is None:
+        raise ACILError(f"{type(env.unwrapped).__name__} cannot be reset to an observation and "
+                        "the demonstration records no reset seed; use demonstrations collected "
+                        "with their seeds (acil experts collect, or Trajectory(seed=...))")
+    with TIMER.phase("env/reset"):
+        obs, _ = env.reset(seed=expert.seed)
     if not np.allclose(obs, expert.obs[0], atol=1e-6):
         raise ACILError(f"reset(seed={expert.seed}) does not reproduce the expert's initial "
                         "observation; the demonstration and the environment do not match")
@@ -287,7 +193,8 @@ def align_episode(env: gym.Env, controller: AlignmentController, expert: Traject
     reason = "cap"
     for _ in range(max_steps):
         action = controller.act(obs)
-        obs, reward, terminated, truncated, info = env.step(action)
+        with TIMER.phase("env/step"):
+            obs, reward, terminated, truncated, info = env.step(action)
         observations.append(obs)
         actions.append(info["acgym"]["applied_action"])
         rewards.append(float(reward))
@@ -307,14 +214,314 @@ def align_episode(env: gym.Env, controller: AlignmentController, expert: Traject
     return traj, summary
 
 
-def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
+def _fit_fall_risk(config: DTWILConfig, data: list[Trajectory], device, seed: int):
+    """``FallRiskModel.probability`` fitted on the expert demos and every rollout so far, or
+    None when the planner does not use it or no episode has terminated yet (nothing to learn
+    a fall from). Refitted from scratch each iteration, so a resumed run is unchanged."""
+    if config.planner.fall_risk_weight <= 0 or not any(t.terminal for t in data):
+        return None
+    risk = FallRiskModel(len(data[0].obs[0]), within=config.planner.fall_risk_within,
+                         device=device, seed=seed)
+    risk.fit(data, seed=seed)
+    return risk.probability
+
+
+# ---------------------------------------------------------------------- the algorithm
+def _as_trajectories(demonstrations: Any) -> list[Trajectory]:
+    import acgym.datasets as datasets
+
+    if isinstance(demonstrations, (str, os.PathLike)):
+        demonstrations = datasets.load(demonstrations)
+    trajs = getattr(demonstrations, "trajectories", demonstrations)
+    trajs = list(trajs)
+    if not trajs or not all(isinstance(t, Trajectory) for t in trajs):
+        raise ACILError("DTWIL needs at least one expert trajectory: pass an acgym Dataset, a "
+                        "list of Trajectory, or a dataset id or path")
+    return trajs
+
+
+def _constrained_env(env: Any, config: DTWILConfig) -> tuple[gym.Env, Any, str | None, bool]:
+    """``(env, constraint, env id, whether this call made the env)``."""
+    made = False
+    if isinstance(env, str):
+        from acgym.errors import UnknownTaskError
+
+        try:
+            spec = get_task(env)
+        except UnknownTaskError:
+            raise ConfigError(f"{env!r} is not an ACIL task id or label; pass your own env "
+                              "wrapped in acgym's ActionConstraintWrapper with its constraint "
+                              "instead") from None
+        env = (gym.make(spec.id, bound=config.bound) if config.bound is not None
+               else gym.make(spec.id))
+        made = True
+    if not isinstance(env, gym.Env):
+        raise ConfigError(f"env must be a gymnasium.Env or an ACIL task id, got "
+                          f"{type(env).__name__}")
+    if not isinstance(env.action_space, gym.spaces.Box):
+        raise ConfigError(f"DTWIL needs a Box action space, got {env.action_space}")
+    try:
+        constraint = env.get_wrapper_attr("constraint")
+    except AttributeError:
+        raise ConfigError("the env has no action constraint: wrap it in "
+                          "acgym.wrappers.ActionConstraintWrapper(env, constraint)") from None
+    spec_id = getattr(getattr(env, "spec", None), "id", None)
+    env_id = spec_id
+    if spec_id is not None:
+        from acgym.errors import UnknownTaskError
+
+        try:
+            env_id = get_task(spec_id).base_id
+        except UnknownTaskError:
+            pass
+    return env, constraint, env_id, made
+
+
+class DTWIL:
+    """DTWIL's surrogate generation (Algorithm 1) on one constrained env.
+
+    Args:
+        env: an ACIL task id or label, or a Gymnasium env with a Box action space wrapped in
+            :class:`~acgym.wrappers.ActionConstraintWrapper` (any constraint, registered or
+            not). The env is reset to each demo's first state where its wrapper supports it
+            (``supports_initial_state``), else by the demo's recorded reset seed.
+        demonstrations: the expert's demos: an :class:`acgym.datasets.Dataset`, a list of
+            :class:`~acgym.datasets.Trajectory`, or a dataset id or path.
+        config: the settings (default: ``DTWILConfig.preset("quick", env)``).
+        seed: overrides ``config.seed`` when given.
+        checkpoint_dir: folder of the resumable checkpoint (written after every alignment
+            episode; a ``run`` on a folder holding one continues it); None keeps everything in
+            memory and writes nothing.
+        termination_fn: the env's termination on observations ``(..., obs_dim) -> (...)`` bool,
+            for ``planner.termination_penalty``; default: the task's own (Hopper), else none.
+        progress: show a progress bar over the env steps.
+        tensorboard: log each episode's DTW, return, length and progression under
+            ``checkpoint_dir/tb`` (needs ``checkpoint_dir``).
+        log: where status lines go (default: nowhere).
+
+    Raises:
+        ConfigError: a bad env, config value or demonstration, before any work.
+    """
+
+    def __init__(self, env: Any, demonstrations: Any, config: DTWILConfig | None = None, *,
+                 seed: int | None = None, checkpoint_dir: str | os.PathLike | None = None,
+                 termination_fn: Callable | None = None, progress: bool = False,
+                 tensorboard: bool = False, log: Callable[[str], Any] | None = None) -> None:
+        if config is None:
+            config = DTWILConfig.preset("quick", env)
+        if not isinstance(config, DTWILConfig):
+            raise ConfigError(f"config must be a DTWILConfig, got {type(config).__name__}")
+        if seed is not None:
+            config = replace(config, seed=seed)
+        self.config = config
+        self.experts = _as_trajectories(demonstrations)
+        self.env, self.constraint, self.env_id, self._owns_env = _constrained_env(env, config)
+        obs_dim = int(np.prod(self.env.observation_space.shape))
+        act_dim = int(np.prod(self.env.action_space.shape))
+        for k, t in enumerate(self.experts):
+            if t.obs.shape[1:] != (obs_dim,) or t.acts.shape[1:] != (act_dim,):
+                raise ConfigError(f"demonstration {k} has observations {t.obs.shape[1:]} and "
+                                  f"actions {t.acts.shape[1:]}, the env ({obs_dim},) and "
+                                  f"({act_dim},)")
+        if config.task is not None and termination_fn is None:
+            termination_fn = task_termination_fn(get_task(config.task).base_id)
+        self.termination_fn = termination_fn
+        self.checkpoint_dir = None if checkpoint_dir is None else Path(checkpoint_dir)
+        if tensorboard and self.checkpoint_dir is None:
+            raise ConfigError("tensorboard=True needs a checkpoint_dir to write to")
+        self.progress, self.tensorboard = progress, tensorboard
+        self.log = log or (lambda *_: None)
+        self._state: tuple | None = None
+
+    # ------------------------------------------------------------------ state
+    def _start(self) -> tuple:
+        """``(model, run state, surrogates, rollouts)``: from the checkpoint when there is
+        one, else fresh."""
+        config = self.config
+        torch.manual_seed(config.seed)
+        model = ProbabilisticEnsemble(len(self.experts[0].obs[0]), len(self.experts[0].acts[0]),
+                                      config.model.ensemble_size, config.model.hidden,
+                                      config.model.n_layers, device=config.device,
+                                      seed=config.seed)
+        run = RunState(best_dtw=[math.inf] * len(self.experts))
+        surrogates: dict[int, Trajectory] = {}
+        rollouts: list[Trajectory] = []
+        out = self.checkpoint_dir
+        if out is not None and (out / "state.json").exists():
+            saved_config, run, surrogates, rollouts = read_state(out)
+            # fill settings added since the checkpoint was written with their defaults
+            saved = json_round_trip(asdict(DTWILConfig.from_dict(saved_config)))
+            current = json_round_trip(asdict(config))
+            saved_budget = saved["budget"]
+            saved["budget"] = current["budget"]  # a larger budget extends the run
+            if saved != current:
+                diffs = config_differences(saved, current)
+                raise ACILError(f"the checkpoint in {out} was made with another config ("
+                                + "; ".join(diffs) + "); resume with the same settings (e.g. "
+                                "--planner KEY=VALUE) or use a new folder")
+            if len(run.best_dtw) != len(self.experts):
+                raise ACILError(f"the checkpoint in {out} was made with {len(run.best_dtw)} "
+                                f"demonstrations, not {len(self.experts)}")
+            if config.budget < run.env_steps:
+                raise ACILError(f"the checkpoint in {out} has already used {run.env_steps} env "
+                                f"steps, more than the budget {config.budget}; resume with a "
+                                f"budget of at least {run.env_steps} (it was {saved_budget})")
+            if config.budget != saved_budget:
+                self.log(f"budget changed from {saved_budget} to {config.budget} env steps")
+            load_model_arrays(model, out / "model.npz")
+            self.log(f"resumed at iteration {run.iteration}, {run.env_steps} env steps")
+        return model, run, surrogates, rollouts
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, total_timesteps: int | None = None, max_iterations: int | None = None,
+            callback: Callable[[dict, Trajectory], Any] | None = None) -> DTWILResult:
+        """Align episodes until ``total_timesteps`` env steps in all (default: the config's
+        budget) or ``max_iterations`` more episodes; returns the result so far. Calling it
+        again continues (from memory, or from ``checkpoint_dir``).
+
+        Args:
+            callback: called after every alignment episode with its record (iteration,
+                expert index, DTW, steps, return, ...) and its rollout; returning ``False``
+                stops the run after that episode.
+        """
+        if total_timesteps is not None:
+            if not isinstance(total_timesteps, int) or total_timesteps < 1:
+                raise ConfigError(f"total_timesteps must be an integer >= 1, got "
+                                  f"{total_timesteps!r}")
+            self.config = replace(self.config, budget=total_timesteps)
+        if max_iterations is not None and (not isinstance(max_iterations, int)
+                                           or max_iterations < 0):
+            raise ConfigError(f"max_iterations must be an integer >= 0, got {max_iterations!r}")
+        config, experts = self.config, self.experts
+        if self._state is None or self.checkpoint_dir is not None:
+            if self.checkpoint_dir is not None:
+                self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+            self._state = self._start()
+        model, run, surrogates, rollouts = self._state
+        if config.budget < run.env_steps:
+            raise ACILError(f"this run has already used {run.env_steps} env steps, more than "
+                            f"total_timesteps={config.budget}")
+        metric_norm = metric_normalizer([t.obs for t in experts])
+        if config.planner.termination_penalty > 0 and self.termination_fn is None:
+            self.log("note: no termination function for this env; termination_penalty has no "
+                     "effect")
+        bar = writer = None
+        if self.progress:
+            from tqdm.auto import tqdm
+
+            name = get_task(config.task).label if config.task else (self.env_id or "env")
+            bar = tqdm(total=config.budget, initial=run.env_steps, desc=f"DTWIL {name}",
+                       unit="step")
+        if self.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(str(self.checkpoint_dir / "tb"))
+        done_here = 0
+        try:
+            while run.env_steps < config.budget and (max_iterations is None
+                                                     or done_here < max_iterations):
+                record, traj = self._iteration(model, run, surrogates, rollouts, metric_norm,
+                                               bar)
+                done_here += 1
+                if self.checkpoint_dir is not None:
+                    with TIMER.phase("checkpoint/files"):
+                        write_checkpoint(self.checkpoint_dir, config, run, model, rollouts,
+                                         surrogates)
+                if writer is not None:
+                    with TIMER.phase("checkpoint/tensorboard"):
+                        for key in ("dtw", "return", "steps", "t_pg", "model_val_mse"):
+                            writer.add_scalar(f"dtwil/{key}", record[key], run.env_steps)
+                        writer.add_scalar("dtwil/best_dtw_mean", float(np.mean(
+                            [v for v in run.best_dtw if np.isfinite(v)])), run.env_steps)
+                        writer.flush()
+                if bar is not None:
+                    bar.set_postfix(it=record["iteration"], dtw=f"{record['dtw']:.2f}",
+                                    ret=f"{record['return']:.1f}")
+                if callback is not None and callback(record, traj) is False:
+                    break
+        finally:
+            if bar is not None:
+                bar.close()
+            if writer is not None:
+                writer.close()
+        return DTWILResult(dict(surrogates), list(run.best_dtw), copy.deepcopy(run), config,
+                           list(rollouts),
+                           self.env_id, self.constraint, self.env.observation_space,
+                           self.env.action_space)
+
+    def _iteration(self, model, run: RunState, surrogates, rollouts, metric_norm, bar):
+        """One iteration of Algorithm 1: refit, align, score, keep the best."""
+        config, experts, env, constraint = self.config, self.experts, self.env, self.constraint
+        it = run.iteration
+        index = it % len(experts)
+        expert = experts[index]
+        seed = config.seed * 1_000_003 + it
+        t0 = time.time()
+        data = experts + rollouts
+        with TIMER.phase("fit/model"):
+            report = model.fit(np.concatenate([t.obs[:-1] for t in data]),
+                               np.concatenate([t.acts for t in data]),
+                               np.concatenate([t.obs[1:] for t in data]),
+                               epochs=config.model.epochs, batch_size=config.model.batch_size,
+                               lr=config.model.lr, patience=config.model.patience, seed=seed)
+        t_fit = time.time() - t0
+        with TIMER.phase("fit/fall_risk"):
+            fall_risk = _fit_fall_risk(config, data, model.device, seed=seed)
+        with TIMER.phase("planning/setup"):
+            controller = AlignmentController(model, constraint, expert.obs, expert.acts,
+                                             config.planner, seed=seed,
+                                             termination_fn=self.termination_fn,
+                                             fall_risk=fall_risk)
+        cap = min(math.ceil(config.episode_cap * len(expert.acts)),
+                  config.budget - run.env_steps)
+        traj, summary = align_episode(env, controller, expert, cap, seed=seed, progress=bar)
+        with TIMER.phase("scoring"):
+            feasible = bool(constraint.is_feasible(
+                traj.obs[:-1] if constraint.needs_obs else None, traj.acts, atol=1e-8).all())
+            if not feasible:
+                raise ACILError("internal error: an executed surrogate action is infeasible")
+            distance = dtw(metric_norm(traj.obs), metric_norm(expert.obs))
+        rollouts.append(traj)
+        improved = distance < run.best_dtw[index]
+        if improved:
+            run.best_dtw[index] = float(distance)
+            surrogates[index] = traj
+        run.env_steps += summary["steps"]
+        run.iteration += 1
+        record = {"iteration": it, "expert": index, "dtw": float(distance),
+                  "improved": bool(improved), "fit_epochs": report.epochs,
+                  "model_val_mse": report.val_mse, "fit_seconds": t_fit,
+                  "align_seconds": time.time() - t0 - t_fit, **summary}
+        run.history.append(record)
+        if TIMER.enabled:  # the per-episode growth: model data size and the totals so far
+            TIMER.event("episode", iteration=it, expert=index, steps=summary["steps"],
+                        end=summary["end"], transitions=int(sum(len(t.acts) for t in data)),
+                        rollout_transitions=int(sum(len(t.acts) for t in rollouts)),
+                        fit_epochs=report.epochs, fall_risk=fall_risk is not None)
+        return record, traj
+
+    def close(self) -> None:
+        """Close the env if this object made it (from a task id)."""
+        if self._owns_env:
+            self.env.close()
+
+
+def json_round_trip(value: Any) -> Any:
+    """``value`` as JSON would give it back (tuples become lists)."""
+    import json
+
+    return json.loads(json.dumps(value))
+
+
+def generate_surrogates(config: DTWILConfig, experts: Sequence[Trajectory], out_dir,
                         resume: bool = False, progress: bool = True,
                         max_iterations: int | None = None, log=print,
                         tensorboard: bool = True) -> DTWILResult:
-    """Run DTWIL's surrogate generation (Algorithm 1) and checkpoint into ``out_dir``.
+    """Run DTWIL on the ACIL task ``config.task`` and checkpoint into ``out_dir`` (what
+    ``acil surrogate`` runs; :class:`DTWIL` is the same loop on any env).
 
     Args:
-        config: the run's settings.
+        config: the run's settings (``config.task`` is required).
         experts: expert trajectories (unconstrained actions).
         out_dir: checkpoint folder; with ``resume=True`` an existing checkpoint is continued
             (its config must match, except that a larger budget extends the run; the last
@@ -329,143 +536,21 @@ def generate_surrogates(config: DTWILConfig, experts: list[Trajectory], out_dir,
     Returns:
         the best surrogate per expert trajectory and the run state.
     """
-    spec = get_task(config.task)
+    if config.task is None:
+        raise ConfigError("generate_surrogates needs config.task; for your own env use "
+                          "surrogate.DTWIL(env, demonstrations, config)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    state_path = out / "state.json"
-    if state_path.exists() and not resume:
+    if (out / "state.json").exists() and not resume:
         raise ACILError(f"{out} already holds a DTWIL checkpoint; pass resume=True (--resume) "
                         "to continue it or choose another folder")
     if not experts:
         raise ACILError("DTWIL needs at least one expert trajectory")
-    torch.manual_seed(config.seed)
-    model = ProbabilisticEnsemble(len(experts[0].obs[0]), len(experts[0].acts[0]),
-                                  config.model.ensemble_size, config.model.hidden,
-                                  config.model.n_layers, device=config.device, seed=config.seed)
-    run = RunState(best_dtw=[math.inf] * len(experts))
-    surrogates: dict[int, Trajectory] = {}
-    rollouts: list[Trajectory] = []
-    if state_path.exists():
-        saved = json.loads(state_path.read_text())
-        # fill settings added since the checkpoint was written with their defaults
-        saved_config = json.loads(json.dumps(asdict(DTWILConfig.from_dict(saved["config"]))))
-        current = json.loads(json.dumps(asdict(config)))
-        # a larger budget extends the run; every other setting must match
-        saved_budget = saved_config["budget"]
-        saved_config["budget"] = current["budget"]
-        if saved_config != current:
-            diffs = _config_differences(saved_config, current)
-            raise ACILError(f"the checkpoint in {out} was made with another config ("
-                            + "; ".join(diffs) + "); resume with the same settings (e.g. "
-                            "--planner KEY=VALUE) or use a new folder")
-        loaded = load_result(out)
-        run, surrogates, rollouts = loaded.state, loaded.surrogates, loaded.rollouts
-        if config.budget < run.env_steps:
-            raise ACILError(f"the checkpoint in {out} has already used {run.env_steps} env "
-                            f"steps, more than --budget {config.budget}; resume with a budget "
-                            f"of at least {run.env_steps} (it was {saved_budget})")
-        if config.budget != saved_budget:
-            log(f"budget changed from {saved_budget} to {config.budget} env steps")
-        _load_model_arrays(model, out / "model.npz")
-        log(f"resumed at iteration {run.iteration}, {run.env_steps} env steps")
+    with TIMER.phase("env/make"):
+        dtwil = DTWIL(config.task, list(experts), config, checkpoint_dir=out,
+                      progress=progress, tensorboard=tensorboard, log=log)
+    try:
+        return dtwil.run(max_iterations=max_iterations)
+    finally:
+        dtwil.close()
 
-    metric_norm = metric_normalizer([t.obs for t in experts])
-    env = gym.make(spec.id, bound=config.bound) if config.bound is not None else gym.make(spec.id)
-    constraint = env.get_wrapper_attr("constraint")
-    terminal = termination_fn(spec.base_id)
-    if config.planner.termination_penalty > 0 and terminal is None:
-        log(f"note: {spec.base_id} never terminates; termination_penalty has no effect")
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=config.budget, initial=run.env_steps, desc=f"DTWIL {spec.label}",
-                   unit="step")
-    writer = None
-    if tensorboard:
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(str(out / "tb"))
-    done_here = 0
-    while run.env_steps < config.budget and (max_iterations is None
-                                             or done_here < max_iterations):
-        it = run.iteration
-        index = it % len(experts)
-        expert = experts[index]
-        t0 = time.time()
-        data = experts + rollouts
-        report = model.fit(np.concatenate([t.obs[:-1] for t in data]),
-                           np.concatenate([t.acts for t in data]),
-                           np.concatenate([t.obs[1:] for t in data]),
-                           epochs=config.model.epochs, batch_size=config.model.batch_size,
-                           lr=config.model.lr, patience=config.model.patience,
-                           seed=config.seed * 1_000_003 + it)
-        t_fit = time.time() - t0
-        fall_risk = _fit_fall_risk(config, data, model.device, seed=config.seed * 1_000_003 + it)
-        controller = AlignmentController(model, constraint, expert.obs, expert.acts,
-                                         config.planner, seed=config.seed * 1_000_003 + it,
-                                         termination_fn=terminal, fall_risk=fall_risk)
-        cap = min(math.ceil(config.episode_cap * len(expert.acts)),
-                  config.budget - run.env_steps)
-        traj, summary = align_episode(env, controller, expert, cap,
-                                      seed=config.seed * 1_000_003 + it, progress=bar)
-        if not bool(constraint.is_feasible(traj.obs[:-1] if constraint.needs_obs else None,
-                                           traj.acts, atol=1e-8).all()):
-            raise ACILError("internal error: an executed surrogate action is infeasible")
-        rollouts.append(traj)
-        distance = dtw(metric_norm(traj.obs), metric_norm(expert.obs))
-        improved = distance < run.best_dtw[index]
-        if improved:
-            run.best_dtw[index] = float(distance)
-            surrogates[index] = traj
-        run.env_steps += summary["steps"]
-        run.iteration += 1
-        done_here += 1
-        run.history.append({"iteration": it, "expert": index, "dtw": float(distance),
-                            "improved": bool(improved), "fit_epochs": report.epochs,
-                            "model_val_mse": report.val_mse, "fit_seconds": t_fit,
-                            "align_seconds": time.time() - t0 - t_fit, **summary})
-        _checkpoint(out, config, run, model, rollouts, surrogates)
-        if writer is not None:
-            for key in ("dtw", "return", "steps", "t_pg", "model_val_mse"):
-                writer.add_scalar(f"dtwil/{key}", run.history[-1][key], run.env_steps)
-            writer.add_scalar("dtwil/best_dtw_mean", float(np.mean(
-                [v for v in run.best_dtw if np.isfinite(v)])), run.env_steps)
-            writer.flush()
-        if bar is not None:
-            bar.set_postfix(it=it, dtw=f"{distance:.2f}", ret=f"{summary['return']:.1f}")
-    if bar is not None:
-        bar.close()
-    if writer is not None:
-        writer.close()
-    env.close()
-    return DTWILResult(surrogates, list(run.best_dtw), run, config, rollouts)
-
-
-def _fit_fall_risk(config: DTWILConfig, data: list[Trajectory], device, seed: int):
-    """``FallRiskModel.probability`` fitted on the expert demos and every rollout so far, or
-    None when the planner does not use it or no episode has terminated yet (nothing to learn
-    a fall from). Refitted from scratch each iteration, so a resumed run is unchanged."""
-    if config.planner.fall_risk_weight <= 0 or not any(t.terminal for t in data):
-        return None
-    risk = FallRiskModel(len(data[0].obs[0]), within=config.planner.fall_risk_within,
-                         device=device, seed=seed)
-    risk.fit(data, seed=seed)
-    return risk.probability
-
-
-def _checkpoint(out: Path, config, run: RunState, model, rollouts, surrogates) -> None:
-    _save_npz(out / "model.npz", _model_arrays(model))
-    _save_npz(out / "rollouts.npz", _trajs_to_arrays(dict(enumerate(rollouts))))
-    _save_npz(out / "surrogates.npz", _trajs_to_arrays(surrogates))
-    payload = {"config": asdict(config), "run": asdict(run)}
-    payload["run"]["best_dtw"] = [None if math.isinf(v) else v for v in run.best_dtw]
-    with atomic_path(out / "state.json") as tmp:
-        Path(tmp).write_text(json.dumps(payload, indent=1))
-    # a CSV of the episodes, for people who would rather look at a table
-    lines = ["iteration,expert,steps,return,dtw,improved,t_pg,expert_len,end"]
-    lines += [f"{h['iteration']},{h['expert']},{h['steps']},{h['return']:.4f},{h['dtw']:.4f},"
-              f"{int(h['improved'])},{h['t_pg']},{h['expert_len']},{h['end']}"
-              for h in run.history]
-    with atomic_path(out / "episodes.csv") as tmp:
-        Path(tmp).write_text("\n".join(lines) + "\n")

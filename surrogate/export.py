@@ -54,6 +54,112 @@ def top_rollouts(result, k: int) -> list[tuple[int, float, Trajectory]]:
     return chosen
 
 
+def _chosen(result, top_k: int) -> list[tuple[int, float, Trajectory]]:
+    if not result.surrogates:
+        raise DatasetError("DTWIL produced no surrogate trajectory (budget too small?)")
+    if top_k == 1:
+        return [(i, result.best_dtw[i], result.surrogates[i]) for i in sorted(result.surrogates)]
+    return top_rollouts(result, top_k)
+
+
+def _identity(result) -> tuple[str | None, str | None, str, object]:
+    """``(env id, task label or None, readable name, constraint)`` of a result."""
+    if result.config.task is not None:
+        spec = get_task(result.config.task)
+        return spec.base_id, spec.label, f"{spec.label} ({spec.id})", \
+            spec.make_constraint(result.config.bound)
+    if result.constraint is None:
+        raise DatasetError("this DTWIL result records no constraint; it cannot be checked "
+                           "feasible on export")
+    return result.env_id, None, result.env_id or "a user env", result.constraint
+
+
+def _surrogate_trajectories(result, top_k: int):
+    """The chosen trajectories with their expert index and DTW in their infos, the metadata
+    and the feasibility checker of an export."""
+    env_id, label, name, constraint = _identity(result)
+    chosen = _chosen(result, top_k)
+    trajs = []
+    for index, distance, t in chosen:
+        n = len(t.acts)
+        trajs.append(Trajectory(obs=t.obs, acts=t.acts, rews=t.rews, terminal=t.terminal,
+                                infos={"expert_index": np.full(n, index, dtype=np.int64),
+                                       "dtw_to_expert": np.full(n, distance)}))
+
+    def checker(obs, acts):
+        return np.asarray(constraint.is_feasible(obs if constraint.needs_obs else None, acts,
+                                                 atol=1e-8))
+
+    return trajs, chosen, env_id, label, name, constraint, checker
+
+
+def _metadata(result, chosen, trajs, env_id, label, name, constraint, command: str,
+              experts_source: str, top_k: int) -> DatasetMetadata:
+    returns = [float(np.sum(t.rews)) for t in trajs]
+    kept = "one" if top_k == 1 else f"the {top_k} lowest-DTW rollouts"
+    return DatasetMetadata(
+        env_id=env_id, task=label, kind="surrogate", command=command,
+        constraint=constraint.to_dict(),
+        expert_return=None,
+        description=f"DTWIL surrogate demonstrations for {name}, {kept} per expert trajectory "
+                    f"of {experts_source}",
+        extra={"experts": experts_source, "budget": result.config.budget,
+               "env_steps": result.state.env_steps, "iterations": result.state.iteration,
+               "dtw_to_expert": [d for _, d, _ in chosen], "top_k": top_k,
+               "returns": returns, "mean_return": float(np.mean(returns))},
+    )
+
+
+def surrogate_dataset(result, top_k: int = 1):
+    """``result``'s surrogates (one per expert trajectory, or the ``top_k`` lowest-DTW
+    rollouts of each) as an in-memory :class:`acgym.datasets.Dataset`.
+
+    Raises:
+        DatasetError: no surrogate yet, or an infeasible action (never expected).
+    """
+    from acgym.datasets.storage import _as_dataset
+
+    trajs, chosen, env_id, label, name, constraint, checker = _surrogate_trajectories(
+        result, top_k)
+    for k, t in enumerate(trajs):
+        if not bool(np.all(checker(t.obs[:-1], t.acts))):
+            raise DatasetError(f"surrogate {k} holds an infeasible action")
+    meta = _metadata(result, chosen, trajs, env_id, label, name, constraint,
+                     command="surrogate.DTWILResult.to_dataset", experts_source="the "
+                     "given demonstrations", top_k=top_k)
+    return _as_dataset(trajs, meta, getattr(result, "observation_space", None),
+                       getattr(result, "action_space", None), None, None)
+
+
+def save_surrogates(result, path, top_k: int = 1, command: str | None = None,
+                    experts_source: str = "the given demonstrations",
+                    overwrite: bool = True) -> Path:
+    """Write ``result``'s surrogates to a plain HDF5 file (``path`` ending in ``.hdf5`` or
+    ``.h5``) or a Minari dataset (``path`` a dataset id ``namespace/name-vN``, written under
+    ``MINARI_DATASETS_PATH`` or ``~/.minari/datasets``); returns where it wrote.
+
+    Raises:
+        DatasetError: no surrogate yet, or the file exists and ``overwrite`` is False.
+    """
+    from acgym.datasets.storage import is_dataset_id, minari_root
+
+    trajs, chosen, env_id, label, name, constraint, checker = _surrogate_trajectories(
+        result, top_k)
+    meta = _metadata(result, chosen, trajs, env_id, label, name, constraint,
+                     command or "surrogate.DTWILResult.save", experts_source, top_k)
+    text = str(path)
+    spaces = {"observation_space": getattr(result, "observation_space", None),
+              "action_space": getattr(result, "action_space", None)}
+    if text.endswith((".hdf5", ".h5")):
+        return save_hdf5(trajs, Path(text), meta, overwrite=overwrite,
+                         constraint_checker=checker, **spaces)
+    if is_dataset_id(text):
+        return save_minari(trajs, text, meta, minari_root(), overwrite=overwrite,
+                           constraint_checker=checker, **spaces)
+    raise DatasetError(f"save() takes a .hdf5/.h5 file or a Minari dataset id "
+                       f"(namespace/name-vN), got {text!r}")
+
+
 def write_surrogates(result, out_dir, command: str, experts_source: str,
                      overwrite: bool = True, top_k: int = 1) -> dict[str, Path]:
     """Write ``result`` (a :class:`surrogate.dtwil.DTWILResult`) under ``out_dir``.
@@ -71,37 +177,10 @@ def write_surrogates(result, out_dir, command: str, experts_source: str,
         ``{"hdf5": path, "minari": path}``.
     """
     spec = get_task(result.config.task)
-    constraint = spec.make_constraint(result.config.bound)
-    if not result.surrogates:
-        raise DatasetError("DTWIL produced no surrogate trajectory (budget too small?)")
-    if top_k == 1:
-        chosen = [(i, result.best_dtw[i], result.surrogates[i]) for i in sorted(result.surrogates)]
-    else:
-        chosen = top_rollouts(result, top_k)
-    trajs = []
-    for index, distance, t in chosen:
-        n = len(t.acts)
-        trajs.append(Trajectory(obs=t.obs, acts=t.acts, rews=t.rews, terminal=t.terminal,
-                                infos={"expert_index": np.full(n, index, dtype=np.int64),
-                                       "dtw_to_expert": np.full(n, distance)}))
-
-    def checker(obs, acts):
-        return np.asarray(constraint.is_feasible(obs if constraint.needs_obs else None, acts,
-                                                 atol=1e-8))
-
-    returns = [float(np.sum(t.rews)) for t in trajs]
-    kept = "one" if top_k == 1 else f"the {top_k} lowest-DTW rollouts"
-    meta = DatasetMetadata(
-        env_id=spec.base_id, task=spec.label, kind="surrogate", command=command,
-        constraint=constraint.to_dict(),
-        expert_return=None,
-        description=f"DTWIL surrogate demonstrations for {spec.label} ({spec.id}), {kept} per "
-                    f"expert trajectory of {experts_source}",
-        extra={"experts": experts_source, "budget": result.config.budget,
-               "env_steps": result.state.env_steps, "iterations": result.state.iteration,
-               "dtw_to_expert": [d for _, d, _ in chosen], "top_k": top_k,
-               "returns": returns, "mean_return": float(np.mean(returns))},
-    )
+    trajs, chosen, env_id, label, name, constraint, checker = _surrogate_trajectories(
+        result, top_k)
+    meta = _metadata(result, chosen, trajs, env_id, label, name, constraint, command,
+                     experts_source, top_k)
     out = Path(out_dir)
     name = "surrogate.hdf5" if top_k == 1 else f"surrogate_top{top_k}.hdf5"
     hdf5 = save_hdf5(trajs, out / name, meta, overwrite=overwrite, constraint_checker=checker)

@@ -94,7 +94,9 @@ def test_dtwil_fits_the_risk_only_when_asked_and_once_something_has_fallen():
 
 
 def test_load_rollouts_reads_a_checkpoint_in_order_and_names_a_folder_without_one(tmp_path):
-    from surrogate.dtwil import _save_npz, _trajs_to_arrays, load_rollouts
+    from surrogate.checkpoint import load_rollouts
+    from surrogate.checkpoint import save_npz as _save_npz
+    from surrogate.checkpoint import trajs_to_arrays as _trajs_to_arrays
 
     episodes = [_episode(5, True), _episode(3, False, start=7.0)]
     (tmp_path / "dtwil").mkdir()

@@ -10,6 +10,12 @@ observation equals ``obs0``:
   velocities are clipped to +-10, so a clipped state is restored at the clip.
 - Wipe: robosuite's full state (marker positions, contacts) is not in the observation; reset it
   with the demonstration's seed instead.
+
+:func:`supports_initial_state` says beforehand whether an env can be restored this way (the
+constraint wrapper exposes it as ``env.get_wrapper_attr("supports_initial_state")``), so a
+caller chooses between the two resets without a reset that fails half-way: a failed first
+``reset`` leaves Gymnasium's passive env checker without the data it compares the first
+``step`` with.
 """
 
 from __future__ import annotations
@@ -49,6 +55,26 @@ def _restore_mujoco(env: gym.Env, base, obs0: np.ndarray, seed, options) -> np.n
     return base._get_obs()
 
 
+def _restorer(base: gym.Env):
+    """The restore function for the unwrapped env ``base``, or None when there is none."""
+    from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
+    from gymnasium.envs.mujoco.hopper_v5 import HopperEnv
+
+    from acgym.envs.maze import Maze2dEnv
+
+    if isinstance(base, Maze2dEnv):
+        return _restore_maze
+    if isinstance(base, (HopperEnv, HalfCheetahEnv)):
+        return _restore_mujoco
+    return None
+
+
+def supports_initial_state(env: gym.Env) -> bool:
+    """Whether :func:`reset_to_observation` can start ``env`` (any wrapping) at a given
+    observation: True for Maze2d, Hopper and HalfCheetah, False for Wipe. Resets nothing."""
+    return _restorer(env.unwrapped) is not None
+
+
 def reset_to_observation(env: gym.Env, obs0, seed: int | None = None,
                          options: dict[str, Any] | None = None):
     """Reset ``env`` (the env under the constraint wrapper) so that it starts at ``obs0``.
@@ -59,23 +85,16 @@ def reset_to_observation(env: gym.Env, obs0, seed: int | None = None,
     Raises:
         ACILError: the env cannot be set to an arbitrary state, or the restore missed.
     """
-    from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
-    from gymnasium.envs.mujoco.hopper_v5 import HopperEnv
-
-    from acgym.envs.maze import Maze2dEnv
-
     obs0 = np.asarray(obs0, dtype=np.float64)
     base = env.unwrapped
     options = {k: v for k, v in (options or {}).items() if k != "initial_state"}
-    if isinstance(base, Maze2dEnv):
-        obs = _restore_maze(env, base, obs0, seed, options)
-    elif isinstance(base, (HopperEnv, HalfCheetahEnv)):
-        obs = _restore_mujoco(env, base, obs0, seed, options)
-    else:
+    restore = _restorer(base)
+    if restore is None:  # raised before anything is reset
         raise ACILError(
-            f"{type(base).__name__} cannot be reset to an arbitrary observation; reset it with "
-            "the demonstration's seed instead"
+            f"{type(base).__name__} cannot be reset to an arbitrary observation "
+            "(supports_initial_state is False); reset it with the demonstration's seed instead"
         )
+    obs = restore(env, base, obs0, seed, options)
     if not np.allclose(obs, obs0, atol=RESTORE_TOL, rtol=0):
         worst = int(np.argmax(np.abs(obs - obs0)))
         raise ACILError(f"restoring the initial state missed observation entry {worst}: "

@@ -27,7 +27,10 @@ class ActionConstraintWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     (bool) and ``projection_distance`` (Euclidean); at the end of an episode (terminated or
     truncated) it also holds ``episode_projections``, ``episode_steps`` and
     ``episode_projection_rate``. The action space stays the base env's finite Box, as SB3
-    requires; the constraint is ``env.get_wrapper_attr("constraint")``.
+    requires; the constraint is ``env.get_wrapper_attr("constraint")``. Whether ``reset``
+    accepts ``options={"initial_state": obs0}`` for this base env is
+    ``env.get_wrapper_attr("supports_initial_state")`` (True for Maze2d, Hopper and
+    HalfCheetah; False for Wipe, which is reset by seed).
 
     Args:
         env: environment with a ``Box`` action space of shape ``(constraint.act_dim,)``.
@@ -65,9 +68,19 @@ class ActionConstraintWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._episode_projections = 0
         self._episode_steps = 0
 
+    @property
+    def supports_initial_state(self) -> bool:
+        """Whether ``reset(options={"initial_state": obs0})`` can start the base env at
+        ``obs0`` (:func:`acgym.envs.state.supports_initial_state`); when False, such a reset
+        raises ``ACILError`` before anything is reset."""
+        from acgym.envs.state import supports_initial_state
+
+        return supports_initial_state(self.env)
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset; ``options={"initial_state": obs0}`` starts the episode at ``obs0`` (see
-        :func:`acgym.envs.state.reset_to_observation`)."""
+        :func:`acgym.envs.state.reset_to_observation`) where :attr:`supports_initial_state`
+        is True."""
         if options and "initial_state" in options:
             from acgym.envs.state import reset_to_observation
 

@@ -38,6 +38,7 @@ from acgym.dtw import MinMaxNormalizer, batched_dtw
 from acgym.errors import ACILError
 from surrogate.models import ProbabilisticEnsemble
 from surrogate.planning.cem import CEMOptimizer
+from surrogate.profiling import TIMER
 
 
 @dataclass
@@ -166,22 +167,33 @@ class AlignmentObjective:
         self.best_cost, self.best_advance = float("inf"), 0
 
     def _feasible(self, states: torch.Tensor, actions: torch.Tensor, h: int, redraw):
-        c = self.constraint
         if self.samples_are_feasible:
             return actions
+        with TIMER.phase("planning/constraint"):
+            return self._make_feasible(states, actions, h, redraw)
+
+    def _make_feasible(self, states: torch.Tensor, actions: torch.Tensor, h: int, redraw):
+        """Rejection sampling, then the exact projection, of ``actions (P, A)`` at
+        ``states (P, obs_dim)``."""
+        c = self.constraint
         obs = states if c.needs_obs else None
         bad = ~c.is_feasible(obs, actions, atol=0.0, validate=False)
+        TIMER.count("constraint/checked", len(actions))
         for _ in range(self.config.rejection_tries):
             n_bad = int(bad.sum())
             if n_bad == 0:
                 return actions
+            TIMER.count("constraint/redrawn", n_bad)
             actions = actions.clone()
             actions[bad] = redraw(h, n_bad)
             bad = ~c.is_feasible(obs, actions, atol=0.0, validate=False)
         if bool(bad.any()):
-            actions = actions.clone()
-            actions[bad] = c.project(None if obs is None else obs[bad], actions[bad],
-                                     validate=False).to(actions.dtype)
+            if TIMER.enabled:
+                TIMER.count("constraint/projected", int(bad.sum()))
+            with TIMER.phase("planning/projection"):
+                actions = actions.clone()
+                actions[bad] = c.project(None if obs is None else obs[bad], actions[bad],
+                                         validate=False).to(actions.dtype)
         return actions
 
     def rollout(self, samples: torch.Tensor, redraw) -> tuple[torch.Tensor, torch.Tensor]:
@@ -205,16 +217,38 @@ class AlignmentObjective:
                     cfg.erc_horizon, len(self.expert_actions)):
                 expert = self.expert_actions[h].expand(P, A)
                 obs = s if self.constraint.needs_obs else None
-                expert = self.constraint.project(obs, expert, validate=False).to(a.dtype)
+                with TIMER.phase("planning/projection"):
+                    expert = self.constraint.project(obs, expert, validate=False).to(a.dtype)
                 a = cfg.erc_beta * expert + (1 - cfg.erc_beta) * a
             used[:, h] = a
-            nxt = self._step(s.view(E, P // E, -1), a.view(E, P // E, -1),
-                             generator=self.generator)
+            with TIMER.phase("planning/model"):
+                nxt = self._step(s.view(E, P // E, -1), a.view(E, P // E, -1),
+                                 generator=self.generator)
             states[:, h + 1] = nxt.reshape(P, -1)
         return states, used
 
     def __call__(self, samples: torch.Tensor, redraw):
         states, used = self.rollout(samples, redraw)
+        with TIMER.phase("planning/dtw"):
+            costs, advance, z = self._alignment_costs(states)
+        if self._termination_fn is not None:
+            with TIMER.phase("planning/termination"):
+                costs = costs + self.termination_costs(states).to(costs.dtype)
+        if self.fall_risk is not None:
+            with TIMER.phase("planning/termination"):
+                risk = self.fall_risk(states[:, 1:]).sum(1)
+                costs = costs + self.config.fall_risk_weight * risk.to(costs.dtype)
+        if self.config.terminal_weight > 0:
+            gap = (z[:, -1] - self.segment[-1]).norm(dim=-1)
+            costs = costs + self.config.terminal_weight * gap.to(costs.dtype)
+        i = int(torch.argmin(costs))
+        if float(costs[i]) < self.best_cost:
+            self.best_cost, self.best_advance = float(costs[i]), int(advance[i])
+        return costs, used
+
+    def _alignment_costs(self, states: torch.Tensor):
+        """DTW (or L2) of normalised ``states (P, H + 1, obs_dim)`` to the segment: costs
+        ``(P,)``, progressions ``(P,)`` and the normalised states ``(P, H + 1, d)``."""
         z = self.normalize(states)
         if self.config.objective == "l2":
             m = len(self.segment)
@@ -227,18 +261,7 @@ class AlignmentObjective:
             costs, advance = torch.from_numpy(costs), torch.from_numpy(advance)
         else:
             costs, advance = batched_dtw(z, self.segment, return_progression=True, first=1)
-        if self._termination_fn is not None:
-            costs = costs + self.termination_costs(states).to(costs.dtype)
-        if self.fall_risk is not None:
-            risk = self.fall_risk(states[:, 1:]).sum(1)
-            costs = costs + self.config.fall_risk_weight * risk.to(costs.dtype)
-        if self.config.terminal_weight > 0:
-            gap = (z[:, -1] - self.segment[-1]).norm(dim=-1)
-            costs = costs + self.config.terminal_weight * gap.to(costs.dtype)
-        i = int(torch.argmin(costs))
-        if float(costs[i]) < self.best_cost:
-            self.best_cost, self.best_advance = float(costs[i]), int(advance[i])
-        return costs, used
+        return costs, advance, z
 
     def termination_costs(self, states: torch.Tensor) -> torch.Tensor:
         """``termination_penalty`` times the number of predicted states ``states[:, 1:]`` at or
@@ -350,9 +373,14 @@ class AlignmentController:
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Plan from the real state ``obs (obs_dim,)``; return the action to execute ``(A,)``
         (feasible at ``obs``) and advance the progression."""
+        with TIMER.phase("planning/controller"):
+            return self._act(obs)
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
         if self._queue:  # k-step execution: planned at predicted states, made feasible here
             c = self.constraint
-            return c.project(obs if c.needs_obs else None, self._queue.pop(0))
+            with TIMER.phase("planning/projection"):
+                return c.project(obs if c.needs_obs else None, self._queue.pop(0))
         cfg = self.config
         dev = self._mean.device
         state = torch.as_tensor(obs, dtype=torch.float32, device=dev)
@@ -379,7 +407,8 @@ class AlignmentController:
         # float64 so that float32 rounding cannot leave it a hair outside
         first = plan[: cfg.execute_steps]
         c = self.constraint
-        first[0] = c.project(obs if c.needs_obs else None, first[0])
+        with TIMER.phase("planning/projection"):
+            first[0] = c.project(obs if c.needs_obs else None, first[0])
         self._queue = [a for a in first[1:]]
         k = cfg.execute_steps
         shifted = result.mean[k:]

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import torch
 
 from acgym.errors import ACILError
+from surrogate.profiling import TIMER
 
 #: ``redraw(h, k) -> (k, A)``: ``k`` fresh samples of step ``h`` from the current Gaussian.
 Redraw = Callable[[int, int], torch.Tensor]
@@ -135,7 +136,15 @@ class CEMOptimizer:
 
         ``initial_candidates (k, H, A)``, ``k < population`` (e.g. the previous step's elites
         shifted by one step, or the expert's plan), replace the first ``k`` samples of the
-        first iteration, clipped to the bounds."""
+        first iteration, clipped to the bounds.
+
+        Profiled (``surrogate.profiling``) as ``planning/cem``, the objective's calls as
+        ``planning/objective`` (less the finer phases the objective marks itself)."""
+        with TIMER.phase("planning/cem"):
+            return self._optimize(objective, mean, initial_candidates)
+
+    def _optimize(self, objective: Objective, mean: torch.Tensor,
+                  initial_candidates: torch.Tensor | None) -> CEMResult:
         mean = mean.to(self.device, torch.float32).clone()
         span = (self.upper - self.lower).expand_as(mean)
         frac = 0.25 if self.init_std is None else self.init_std
@@ -160,7 +169,8 @@ class CEMOptimizer:
             def redraw(h: int, k: int, mean=mean, std=std) -> torch.Tensor:
                 return self._sample(mean[h], std[h], k)
 
-            out = objective(samples, redraw)
+            with TIMER.phase("planning/objective"):
+                out = objective(samples, redraw)
             costs, used = out if isinstance(out, tuple) else (out, samples)
             if costs.shape != (self.population,):
                 raise ACILError(f"CEM objective must return costs of shape "
