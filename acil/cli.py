@@ -6,7 +6,6 @@ Each subcommand is a thin layer over a library function; run ``acil <cmd> --help
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import sys
 from pathlib import Path
@@ -107,27 +106,27 @@ def _cmd_export(args) -> int:
 
 
 def _cmd_bc(args) -> int:
-    import gymnasium as gym
-
     from baselines.bc import BC
+    from baselines.settings import known_settings
 
     settings = parse_settings(args.bc, "--bc")
-    allowed = set(inspect.signature(BC).parameters) - {
-        "observation_space", "action_space", "demonstrations", "seed", "device", "logger"}
-    unknown = sorted(set(settings) - allowed)
+    # the hyperparameters only: the env, data, seed and device come from the other flags, and
+    # acil bc writes no logs and enforces the task's own constraint
+    not_hyperparameters = {"env", "demonstrations", "seed", "device", "constraint", "logger",
+                           "log_dir", "log_formats", "log_every", "verbose"}
+    allowed = sorted(set(known_settings(BC)) - not_hyperparameters)
+    unknown = sorted(set(settings) - set(allowed))
     if unknown:
-        raise ACILError(f"--bc: unknown BC setting(s) {unknown}; known: {sorted(allowed)}")
-    env = gym.make(get_task_id(args.task))
-    bc = BC(env.observation_space, env.action_space, args.data, seed=args.seed,
-            device=args.device, **settings)
-    history = bc.train(n_batches=args.batches)
-    bc.save(args.out)
-    print(f"BC on {args.data}: final loss {history['loss'][-1]:.4f}; policy saved to {args.out}")
+        raise ACILError(f"--bc: unknown BC setting(s) {unknown}; known: {allowed}")
+    bc = BC(get_task_id(args.task), args.data, seed=args.seed, device=args.device, **settings)
+    bc.learn(args.batches)
+    bc.save_policy(args.out)
+    print(f"BC on {args.data}: final loss {bc.history['loss'][-1]:.4f}; policy saved to "
+          f"{args.out}")
     return 0
 
 
 def _cmd_evaluate(args) -> int:
-
     from baselines.bc import BC
     from baselines.evaluation import evaluate_policy
 
@@ -245,15 +244,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="dataset id or file (expert or surrogate)")
     p.add_argument("--task", required=True, help="task whose spaces the policy uses")
     p.add_argument("--out", required=True, help="policy .zip")
-    p.add_argument("--batches", type=int, default=10_000, help="gradient steps")
+    p.add_argument("--batches", type=int, default=10_000, help="gradient steps (BC.learn)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
     p.add_argument("--bc", action="append", metavar="KEY=VALUE", help="a baselines.bc.BC "
-                   "setting, e.g. --bc obs_noise=0.1 (repeatable)")
+                   "hyperparameter (batch_size, lr, ent_weight, l2_weight, obs_noise, "
+                   "policy_kwargs), e.g. --bc obs_noise=0.1 (repeatable)")
     p.set_defaults(func=_cmd_bc)
 
     p = sub.add_parser("evaluate", help="evaluate a policy on a constrained task")
-    p.add_argument("--policy", required=True, help="policy .zip (acil bc)")
+    p.add_argument("--policy", required=True, help="policy .zip (acil bc), or a BC saved whole "
+                   "(BC.save)")
     p.add_argument("--task", required=True)
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--seed", type=int, default=10_000, help="episode k resets with seed+k")

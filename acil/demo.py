@@ -87,13 +87,11 @@ def run_demo(out_dir: str | Path = "runs/demo", n_experts: int = 4, budget: int 
                              experts_source=f"acil/maze2d-expert-v0 demos {chosen}")
     surrogates = [result.surrogates[i] for i in sorted(result.surrogates)]
 
-    env = gym.make("ACIL/Maze2d-MB-v0")
     policies = {}
     for name, demos in (("projected BC", experts), ("DTWIL+BC", surrogates)):
-        bc = BC(env.observation_space, env.action_space, demos, seed=seed, device="cpu")
-        bc.train(n_epochs=bc_epochs)
+        bc = BC("ACIL/Maze2d-MB-v0", demos, seed=seed, device="cpu")
+        bc.learn(bc_epochs * bc.batches_per_epoch)  # gradient steps
         policies[name] = bc.policy
-    env.close()
 
     normalizer = metric_normalizer([e.obs for e in experts])
     rows = {name: evaluate_from_starts(p, "ACIL/Maze2d-MB-v0", experts, normalizer)

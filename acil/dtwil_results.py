@@ -37,9 +37,8 @@ def _bc_policy(env, demos, seed: int, n_batches: int, bc_kwargs: dict | None = N
         raise ValueError(f"ensemble must be >= 1 BC policies, got {ensemble}")
     members = []
     for k in range(int(ensemble)):
-        bc = BC(env.observation_space, env.action_space, demos, seed=seed + 1000 * k,
-                device="cpu", **(bc_kwargs or {}))
-        bc.train(n_batches=n_batches)
+        bc = BC(env, demos, seed=seed + 1000 * k, device="cpu", **(bc_kwargs or {}))
+        bc.learn(n_batches)  # gradient steps
         members.append(bc.policy)
     return members[0] if len(members) == 1 else MeanActionEnsemble(members)
 

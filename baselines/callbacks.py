@@ -79,6 +79,7 @@ class EvalCallback(BaseCallback):
         self._env: Any = None
         self._owns_env = False
         self._last_eval: int | None = None
+        self._loaded: dict[str, Any] | None = None
 
     def _init_callback(self) -> None:
         if self.tracker is None:
@@ -89,6 +90,31 @@ class EvalCallback(BaseCallback):
                 None, experts, n_episodes=self.n_eval_episodes, seed=self.model.seed,
                 log_dir=self.log_path, logger=None, save_best=self._save_best,
                 deterministic=self.deterministic, start_seed=self.start_seed)
+        if self._loaded is not None:
+            state, self._loaded = self._loaded, None
+            self.tracker.best = None if state["best"] is None else dict(state["best"])
+            self.tracker.best_step = state["best_step"]
+            self.tracker.history = [dict(summary) for summary in state["history"]]
+
+    def state_dict(self) -> dict[str, Any]:
+        """What a resumed run needs to go on evaluating as this one would, as plain JSON
+        values: the tracker's ``best`` summary, ``best_step`` and ``history``, and the timestep
+        of the last evaluation (``last_eval``). The files it wrote (``evals.csv``,
+        ``best_model.zip``) are not part of it."""
+        tracker = self.tracker
+        return {"best": None if tracker is None or tracker.best is None else dict(tracker.best),
+                "best_step": None if tracker is None else tracker.best_step,
+                "history": [] if tracker is None else [dict(s) for s in tracker.history],
+                "last_eval": self._last_eval}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from ``state`` (from :meth:`state_dict`); the tracker takes it when it is
+        built, at the next ``learn``."""
+        self._last_eval = None if state["last_eval"] is None else int(state["last_eval"])
+        self._loaded = {"best": state["best"], "best_step": state["best_step"],
+                        "history": list(state["history"])}
+        if self.tracker is not None:
+            self._init_callback()
 
     def _save_best(self, _path: str | None) -> None:
         if self.best_model_save_path is not None:

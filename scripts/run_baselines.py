@@ -58,10 +58,10 @@ def main() -> None:
     ds = d.load(args.dataset)
     rows = []
     for seed in range(args.seeds):
-        bc = BC(ds.observation_space, ds.action_space, ds, seed=seed)
+        bc = BC(spec.id, ds, seed=seed)
         done = 0
         for ep in args.epochs:
-            bc.train(n_epochs=ep - done)
+            bc.learn((ep - done) * bc.batches_per_epoch)  # gradient steps of ep - done epochs
             done = ep
             proj = evaluate_policy(bc.policy, spec.id, n_episodes=args.episodes, seed=1000,
                                    expert_trajectories=ds).summary()

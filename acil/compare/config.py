@@ -62,6 +62,10 @@ class CompareConfig:
         ray_address: Ray cluster address (None: start or join a local one).
         log_formats: SB3 logger formats of each run.
         method_kwargs: method name -> extra constructor kwargs for its learner.
+        checkpoint_every: env steps between the checkpoints an interrupted online run
+            resumes from (None: at every periodic evaluation, ``eval_every``; 0: none, an
+            interrupted run starts over); BC checkpoints at every periodic evaluation unless it
+            is 0. See :mod:`acil.compare.execute`.
     """
 
     tasks: Sequence[str] = ("M+B",)
@@ -87,6 +91,7 @@ class CompareConfig:
     ray_address: str | None = None
     log_formats: Sequence[str] = ("csv", "tensorboard")
     method_kwargs: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    checkpoint_every: int | None = None
 
     def __post_init__(self) -> None:
         import acgym
@@ -104,6 +109,11 @@ class CompareConfig:
             raise ACILError(f"workers must be >= 1, got {self.workers}")
         if not self.seeds:
             raise ACILError("no seeds given")
+        if self.checkpoint_every is not None and (
+                isinstance(self.checkpoint_every, bool)
+                or not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0):
+            raise ACILError(f"checkpoint_every must be None or an integer >= 0, got "
+                            f"{self.checkpoint_every!r}")
         if self.generator not in ("ppo", "sac"):
             raise ACILError(f"unknown generator {self.generator!r}; use 'ppo' or 'sac'")
 

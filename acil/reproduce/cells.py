@@ -188,7 +188,7 @@ def cell_settings(protocol: Protocol, cell: Cell) -> dict[str, Any]:
                                                                  device="auto"))})
     config = asdict(compare_config(protocol, cell, out="."))
     for key in ("out", "surrogates", "surrogate_dir", "experts", "workers", "backend",
-                "ray_address", "tasks", "methods", "data", "seeds"):
+                "ray_address", "tasks", "methods", "data", "seeds", "checkpoint_every"):
         config.pop(key, None)
     return _jsonable({"learner": config})
 
