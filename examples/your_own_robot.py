@@ -193,7 +193,8 @@ def main(args: Args) -> dict:
     sur_returns = [float(np.sum(t.rews)) for t in surrogates.trajectories]
     rows["surrogate data"] = {"return_mean": float(np.mean(sur_returns)),
                               "length_mean": float(np.mean([len(t) for t in surrogates])),
-                              "d_dtw_mean": float(np.mean(result.best_dtw)),
+                              "d_dtw_mean": float(np.mean([d for d in result.best_dtw
+                                                           if np.isfinite(d)])),
                               "projection_rate": 0.0}
     print(f"{'':20s} {'return':>8s} {'length':>7s} {'d_DTW':>7s} {'projected':>9s}")
     for name, r in rows.items():
