@@ -9,7 +9,8 @@ import torch
 from acgym.constraints import Box
 from acgym.datasets import Trajectory
 from acgym.errors import ACILError
-from surrogate.dtwil import _fit_fall_risk, make_config
+from surrogate.config import make_config
+from surrogate.episode import fit_fall_risk as _fit_fall_risk
 from surrogate.models import FallRiskModel, fall_labels
 from surrogate.planning.alignment import AlignmentObjective, PlannerConfig
 
