@@ -131,3 +131,15 @@ def test_bad_envs_and_demos_are_refused():
         DTWIL("ACIL/Hopper-HB-v0", demos)
     with pytest.raises(Exception, match="at least one expert trajectory"):
         DTWIL(_car_env(), [])
+
+
+def test_the_readme_python_api_runs_as_written(tmp_path, monkeypatch, capsys):
+    """The README's "Python API" block, executed as it stands."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = text.split("## Python API", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    monkeypatch.chdir(tmp_path)
+    exec(compile(block, "README.md", "exec"), {})
+    score = float(capsys.readouterr().out.strip().splitlines()[-1])
+    assert 0.0 <= score <= 1.0
