@@ -31,20 +31,21 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import torch as th
 from stable_baselines3 import PPO
-from torch import nn
 from torch.nn import functional as F
 
-from baselines.adversarial.common import RewardVecEnvWrapper, gradient_penalty, mlp
+from baselines.adversarial.common import RewardVecEnvWrapper, gradient_penalty
 from baselines.bco import InverseDynamicsModel
-from baselines.common import Standardizer, TransitionStandardizer, normalizer_kwargs, optimize
+from baselines.common import normalizer_kwargs, optimize
 from baselines.envs import make_vec_env
 from baselines.learner import Learner
+from baselines.sail_models import NextStateVAE, StateCritic
+from baselines.sail_ppo import SAILPPO
 from baselines.settings import at_least, check_sb3_kwargs, non_negative, positive
 
 #: Default random warm-up and frozen-policy steps (each 4% of the paper's 50K budget).
@@ -54,186 +55,6 @@ DEFAULT_WARMUP_STEPS = 2000
 SAIL_PPO_DEFAULTS: dict[str, Any] = {"n_steps": 1024, "batch_size": 128, "n_epochs": 10,
                                      "learning_rate": 3e-4, "gamma": 0.99, "gae_lambda": 0.95,
                                      "ent_coef": 0.0, "clip_range": 0.2}
-
-
-# --------------------------------------------------------------------------- models
-class NextStateVAE(nn.Module):
-    """SAIL's state-predictive beta-VAE ``g(s) -> s'``.
-
-    The encoder reads ``(s - mean) / std``; the decoder predicts the normalised *step*
-    ``(s' - s - dmean) / dstd`` (SAIL's decoder outputs ``s'`` itself; predicting the step keeps
-    small per-step motions, such as the maze's, above the reconstruction error).
-    :meth:`forward` decodes the latent mean.
-
-    Args:
-        obs_dim: observation size.
-        hidden: width of every hidden layer (encoder 3 layers, decoder 2; SAIL: 128).
-        latent_dim: latent size (SAIL: 128).
-    """
-
-    def __init__(self, obs_dim: int, hidden: int = 128, latent_dim: int = 128) -> None:
-        super().__init__()
-        self.latent_dim = int(latent_dim)
-        self.encoder = mlp(obs_dim, [hidden] * 3, 2 * self.latent_dim)
-        self.decoder = mlp(self.latent_dim, [hidden] * 2, obs_dim)
-        self.normalizer = TransitionStandardizer(obs_dim)
-
-    def set_statistics(self, obs: np.ndarray, next_obs: np.ndarray) -> None:
-        """Normalise by ``obs (N, obs_dim)`` and the steps ``next_obs - obs``."""
-        self.normalizer.set_statistics(obs, next_obs)
-
-    def encode(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """``obs (B, obs_dim)`` -> latent mean and log-std, each ``(B, latent_dim)``."""
-        mu, log_std = self.encoder(self.normalizer.state(obs)).chunk(2, dim=1)
-        return mu, log_std.clamp(-20.0, 0.5)
-
-    def decode_step(self, latent: th.Tensor) -> th.Tensor:
-        """Latent ``(B, latent_dim)`` -> normalised step ``(B, obs_dim)``."""
-        return self.decoder(latent)
-
-    def forward(self, obs: th.Tensor) -> th.Tensor:
-        """Predicted next state ``(B, obs_dim)`` of ``obs (B, obs_dim)`` (latent mean)."""
-        mu, _ = self.encode(obs)
-        step = self.normalizer.step
-        return obs + self.decode_step(mu) * step.std + step.mean
-
-    def loss(self, obs: th.Tensor, next_obs: th.Tensor, beta: float,
-             generator: th.Generator | None = None) -> tuple[th.Tensor, th.Tensor]:
-        """``(recon + beta * KL, recon)`` of a batch; ``recon`` is the mean squared error of the
-        normalised step (sampled latent)."""
-        mu, log_std = self.encode(obs)
-        std = log_std.exp()
-        eps = th.randn(mu.shape, generator=generator).to(mu.device)
-        pred = self.decode_step(mu + eps * std)
-        step = self.normalizer.step
-        target = (next_obs - obs - step.mean) / step.std
-        recon = F.mse_loss(pred, target)
-        kl = 0.5 * th.mean(mu ** 2 + std ** 2 - 2.0 * log_std - 1.0)
-        return recon + beta * kl, recon
-
-    def step_error(self, obs: th.Tensor, next_obs: th.Tensor) -> float:
-        """Mean squared error of the normalised step predicted by :meth:`forward`."""
-        with th.no_grad():
-            pred = (self(obs) - next_obs) / self.normalizer.step.std
-        return float(th.mean(pred ** 2))
-
-
-class StateCritic(nn.Module):
-    """The WGAN critic ``f(s)``: an MLP on ``(s - mean) / std`` (expert statistics).
-
-    Args:
-        obs_dim: observation size.
-        hidden: hidden widths (SAIL: ``(256, 256, 256)``).
-    """
-
-    def __init__(self, obs_dim: int, hidden: Sequence[int] = (256, 256, 256)) -> None:
-        super().__init__()
-        self.net = mlp(obs_dim, hidden, 1)
-        self.obs_norm = Standardizer(obs_dim)
-
-    def set_statistics(self, obs: np.ndarray) -> None:
-        """Normalise by the mean / std of ``obs (N, obs_dim)``."""
-        self.obs_norm.set_statistics(obs)
-
-    def normalise(self, obs: th.Tensor) -> th.Tensor:
-        """``(B, obs_dim)`` -> normalised, clipped to ``[-10, 10]``."""
-        return self.obs_norm(obs)
-
-    def forward_normalised(self, z: th.Tensor) -> th.Tensor:
-        """``f`` of normalised states ``z (B, obs_dim)`` -> ``(B,)``."""
-        return self.net(z).squeeze(-1)
-
-    def forward(self, obs: th.Tensor) -> th.Tensor:
-        """``f(s)`` of raw states ``obs (B, obs_dim)`` -> ``(B,)``."""
-        return self.forward_normalised(self.normalise(obs))
-
-
-# --------------------------------------------------------------------------- generator
-class SAILPPO(PPO):
-    """SB3 PPO with SAIL's policy loss.
-
-    Per minibatch::
-
-        loss = prior_loss + ppo_coef * clipped_surrogate + vf_coef * value_loss
-        prior_loss = mean_B sum_A [ sigma^2 + (mu - mu_p(s))^2 - 2 sigma_p^2 log sigma ]
-                   = 2 sigma_p^2 KL(N(mu, sigma^2) || N(mu_p, sigma_p^2)) + const
-
-    (SAIL's ``meta_ppo_step`` with ``lam2 = 2 sigma_p^2``, ``lam1 = ppo_coef``), where ``mu_p``
-    is :attr:`prior_mean_fn` (set by :class:`SAIL`; plain PPO while it is None). With
-    :attr:`freeze_policy` only the value function learns. Saved and loaded as any PPO
-    (``PPO.load`` restores the policy; the prior is not saved).
-
-    Args:
-        prior_std: ``sigma_p`` in action units (default ``sqrt(0.005)``, SAIL's ``lam2=0.01``).
-        ppo_coef: weight of the clipped surrogate (SAIL: 0.001).
-        Others: as SB3 ``PPO``.
-    """
-
-    def __init__(self, *args, prior_std: float = math.sqrt(0.005), ppo_coef: float = 1e-3,
-                 **kwargs) -> None:
-        positive("SAILPPO", prior_std=prior_std)
-        non_negative("SAILPPO", ppo_coef=ppo_coef)
-        self.prior_std = float(prior_std)
-        self.ppo_coef = float(ppo_coef)
-        self.prior_mean_fn: Callable[[th.Tensor], th.Tensor] | None = None
-        self.freeze_policy = False
-        super().__init__(*args, **kwargs)
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "prior_mean_fn"]
-
-    def train(self) -> None:
-        """One PPO update on the rollout buffer with SAIL's loss."""
-        if self.prior_mean_fn is None and not self.freeze_policy:
-            return super().train()
-        policy = self.policy
-        policy.set_training_mode(True)
-        self._update_learning_rate(policy.optimizer)
-        clip_range = self.clip_range(self._current_progress_remaining)
-        two_var = 2.0 * self.prior_std ** 2
-        logs: dict[str, list[float]] = {"value_loss": [], "prior_loss": [], "surrogate": [],
-                                        "prior_mse": [], "std": []}
-        for _ in range(self.n_epochs):
-            for data in self.rollout_buffer.get(self.batch_size):
-                obs = data.observations
-                features = policy.extract_features(obs)
-                latent_pi, latent_vf = policy.mlp_extractor(features)
-                values = policy.value_net(latent_vf).flatten()
-                value_loss = F.mse_loss(data.returns, values)
-                loss = self.vf_coef * value_loss
-                if not self.freeze_policy:
-                    dist = policy._get_action_dist_from_latent(latent_pi)
-                    log_prob = dist.log_prob(data.actions)
-                    adv = data.advantages
-                    if self.normalize_advantage and len(adv) > 1:
-                        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                    ratio = th.exp(log_prob - data.old_log_prob)
-                    surrogate = -th.min(adv * ratio,
-                                        adv * th.clamp(ratio, 1 - clip_range, 1 + clip_range)
-                                        ).mean()
-                    mean, std = dist.distribution.mean, dist.distribution.stddev
-                    with th.no_grad():
-                        prior_mu = self.prior_mean_fn(obs)
-                    sq = (mean - prior_mu) ** 2
-                    prior_loss = (std ** 2 + sq - two_var * th.log(std)).sum(-1).mean()
-                    loss = loss + prior_loss + self.ppo_coef * surrogate
-                    logs["prior_loss"].append(float(prior_loss.detach()))
-                    logs["surrogate"].append(float(surrogate.detach()))
-                    logs["prior_mse"].append(float(sq.mean().detach()))
-                    logs["std"].append(float(std.mean().detach()))
-                logs["value_loss"].append(float(value_loss.detach()))
-                policy.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                th.nn.utils.clip_grad_norm_(policy.parameters(), self.max_grad_norm)
-                policy.optimizer.step()
-        self._n_updates += self.n_epochs
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/value_loss", float(np.mean(logs["value_loss"])))
-        self.logger.record("train/policy_frozen", float(self.freeze_policy))
-        for key in ("prior_loss", "surrogate", "prior_mse", "std"):
-            if logs[key]:
-                self.logger.record(f"sail/{key}", float(np.mean(logs[key])))
-        return None
 
 
 # --------------------------------------------------------------------------- learner

@@ -153,7 +153,7 @@ def test_errors(demos):
 def test_settings_are_checked_before_any_work(demos, monkeypatch):
     """Unknown keywords (the learner's, or inside gen_kwargs / policy_kwargs for the SB3
     classes) and out-of-range values fail before the env is built."""
-    import baselines.adversarial.common as common
+    import baselines.adversarial.trainer as common  # the module that builds the env
 
     monkeypatch.setattr(common, "make_vec_env", lambda *a, **k: pytest.fail("env built"))
     cases = [

@@ -14,7 +14,7 @@ import pytest
 from gymnasium import spaces
 
 import acgym.datasets as d
-from acgym.datasets import storage
+from acgym.datasets import episodes as storage  # the shared episode writer (_write_array)
 from acgym.errors import DatasetError
 
 MAZE_ID = "acil/maze2d-expert-v0"
