@@ -15,7 +15,7 @@ strong, unconstrained controller. This script
 5. evaluates them behind the constraint (success, return, ``d_DTW`` to the expert) and saves a
    GIF of the expert's and DTWIL+BC's cars.
 
-    python examples/your_own_robot.py                 # a few minutes on a laptop CPU
+    python examples/your_own_robot.py                 # about ten minutes on one CPU core
     python examples/your_own_robot.py --tiny          # seconds: what CI runs
 
 Every action any learner executes goes through the constraint wrapper, which projects it onto
@@ -50,7 +50,7 @@ class Args:
     """The motor's power limit: ``|v * a| <= power`` (the expert uses ``|a| = 1`` always)."""
     n_demos: int = 5
     """Expert demonstrations (reset seeds 0 .. n_demos - 1)."""
-    dtwil_steps: int = 2000
+    dtwil_steps: int = 1000
     """DTWIL's env-step budget (real steps, over all alignment episodes)."""
     bc_steps: int = 2000
     """BC's gradient steps."""
@@ -165,9 +165,9 @@ def main(args: Args) -> dict:
     demos = expert_demos(args.n_demos)
     env = make_env(args.power)
 
-    # DTWIL: the quick preset (no env preset exists for this env: the generic one), a
-    # 30-step lookahead for a car that needs a while to turn round
-    planner = {"horizon": 30}
+    # DTWIL: the quick preset (no env preset exists for this env: the generic one), with a
+    # 20-step lookahead for a car that needs a while to turn round
+    planner = {"horizon": 20}
     if args.tiny:
         planner.update(horizon=5, population=15, elites=3, cem_iterations=1)
     config = DTWILConfig.preset("quick", env, budget=args.dtwil_steps, planner=planner)
