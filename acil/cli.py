@@ -154,6 +154,11 @@ def _cmd_reproduce(args) -> int:
 
         written = export_cells(protocol, args.out, args.export)
         print(f"exported {len(written)} new or changed file(s) to {args.export}")
+        if args.manifest:
+            from acil.reproduce.export import update_manifest
+
+            n = update_manifest(protocol, args.export, args.manifest)
+            print(f"{args.manifest}: {n} entries for {args.export}")
     if args.report:
         report = write_report(protocol, args.out, docs=args.docs, plots=not args.no_plots)
         print(f"{report['done']} of {report['cells']} cells finished; wrote {report['md']} "
@@ -296,6 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--export", metavar="DIR", default=None, help="copy the finished cells' "
                    "small files (result.json, learning curves, protocol) to DIR, e.g. "
                    "results/table1 (without --run, nothing runs)")
+    p.add_argument("--manifest", default=None, metavar="FILE", help="with --export: list the "
+                   "exported files in this results manifest, e.g. results/MANIFEST.json")
     p.add_argument("--docs", default="docs/results", help="folder of the report "
                    "(<protocol>.md, <protocol>.csv, figures/)")
     p.add_argument("--no-plots", action="store_true")

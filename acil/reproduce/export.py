@@ -42,3 +42,49 @@ def export_cells(protocol: Protocol, out: str | os.PathLike, dest: str | os.Path
         shutil.copyfile(src, dst)
         written.append(dst)
     return written
+
+
+def update_manifest(protocol: Protocol, dest: str | os.PathLike,
+                    manifest: str | os.PathLike) -> int:
+    """List every exported file under ``dest`` in the results manifest ``manifest`` (a JSON
+    object whose ``files`` are entries with path, task, method, data, protocol, settings,
+    budget, seed, command, sha256 and size; paths relative to the manifest's parent's parent,
+    the repository root). Entries under ``dest`` are replaced; others are kept. Returns the
+    number of entries written for ``dest``."""
+    import hashlib
+    import json
+
+    from acgym.io_utils import atomic_path
+
+    manifest, dest = Path(manifest), Path(dest)
+    root = manifest.resolve().parent.parent
+    content = json.loads(manifest.read_text()) if manifest.exists() else {"files": []}
+    prefix = dest.resolve().relative_to(root).as_posix().rstrip("/") + "/"
+    kept = [e for e in content.get("files", []) if not e["path"].startswith(prefix)]
+    cells = {cell.folder: cell for cell in plan(protocol)}
+    new = []
+    for file in sorted(p for p in dest.rglob("*") if p.is_file()):
+        rel = file.relative_to(dest).as_posix()
+        folder = rel.rsplit("/", 1)[0].removesuffix("/dtwil")
+        cell = cells.get(folder)
+        entry = {"path": file.resolve().relative_to(root).as_posix(),
+                 "task": cell.task if cell else "all",
+                 "method": (cell.method or "dtwil") if cell else "protocol",
+                 "data": (cell.data or "surrogate") if cell else "-",
+                 "protocol": protocol.version,
+                 "settings": "the protocol's, resolved in result.json's provenance" if cell
+                 else f"{protocol.path.name} as the cells were made with it",
+                 "budget": protocol.env_steps if not cell or cell.method != "bc"
+                 else protocol.bc_batches,
+                 "seed": cell.seed if cell else None,
+                 "command": f"acil reproduce {protocol.path.stem} --out OUT"
+                 + (f" --only {cell.task},{cell.method or 'dtwil'}" if cell else "")
+                 + f"; acil reproduce {protocol.path.stem} --out OUT --export {prefix[:-1]}",
+                 "used_by": f"docs/results/{protocol.path.stem}.md",
+                 "sha256": hashlib.sha256(file.read_bytes()).hexdigest(),
+                 "size": file.stat().st_size}
+        new.append(entry)
+    content["files"] = kept + new
+    with atomic_path(manifest) as tmp:
+        Path(tmp).write_text(json.dumps(content, indent=1) + "\n")
+    return len(new)
