@@ -276,6 +276,7 @@ def run(args: argparse.Namespace) -> dict:
     torch.set_num_threads(args.threads)
     spec = get_task(args.task)
     load_start = os.getloadavg()
+    git = _git()  # the code as it was when the run started
     t0 = time.perf_counter()
     experts = _load_experts(None, args.task, args.n_experts)
     setup = time.perf_counter() - t0
@@ -310,7 +311,7 @@ def run(args: argparse.Namespace) -> dict:
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
         "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
                     "load_avg_before": list(load_start), "load_avg_after": list(load_end)},
-        "git": _git(), "versions": _versions(),
+        "git": git, "versions": _versions(),
         "setup_seconds": setup, "wall_seconds": wall, "env_steps": env_steps,
         "episodes": len(result.state.history),
         "steps_per_second": env_steps / wall,
