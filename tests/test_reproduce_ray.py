@@ -1,5 +1,10 @@
-"""acil reproduce --backend ray on a real local Ray cluster (``ray start --head`` on
-127.0.0.1): the same cells as the process-pool backend."""
+"""acil reproduce --backend ray on a real local Ray cluster: the same cells as the process pool.
+
+The cluster is started as a user would (``ray start --head``) inside a network namespace of its
+own that has nothing but the loopback interface, so every address Ray binds and connects to is
+127.0.0.1 (Ray otherwise picks the machine's own interface address whatever
+``--node-ip-address`` says). That needs ``ip netns`` and root; elsewhere the test is skipped.
+"""
 
 from __future__ import annotations
 
@@ -7,57 +12,43 @@ import json
 import os
 import secrets
 import shutil
-import socket
 import subprocess
 import sys
+import tempfile
+import textwrap
 from pathlib import Path
 
 import pytest
 
-ray = pytest.importorskip("ray")
+pytest.importorskip("ray")
 
 from acil.reproduce import reproduce  # noqa: E402
 
 TINY = Path(__file__).with_name("test_reproduce.py")
+RAY = Path(sys.executable).with_name("ray")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def _can_make_namespaces() -> bool:
+    return (shutil.which("ip") is not None and hasattr(os, "geteuid") and os.geteuid() == 0
+            and RAY.exists())
 
 
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
-    """A one-node Ray cluster started as a user would, stopped after the tests."""
-    ray_cli = Path(sys.executable).with_name("ray")
-    if not ray_cli.exists():
-        pytest.skip("the ray command line is not installed beside this Python")
-    port = _free_port()
-    temp = tmp_path_factory.mktemp("ray")
-    # Ray >= 2.61 authenticates every cluster with a token: a fresh secret for this one, given
-    # to the cluster and to this process (the client) alike
-    token = secrets.token_hex(16)
-    auth = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": token, "RAY_USAGE_STATS_ENABLED": "0"}
-    saved = {k: os.environ.get(k) for k in auth}
-    os.environ.update(auth)
-    env = dict(os.environ)
-    cmd = [str(ray_cli), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}",
-           "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats",
-           f"--temp-dir={temp}"]
-    started = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
-    if started.returncode != 0:
-        raise RuntimeError(f"ray start failed: {started.stderr[-2000:]}")
-    yield f"127.0.0.1:{port}"
-    if ray.is_initialized():
-        ray.shutdown()
-    subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True, env=env, timeout=60)
-    shutil.rmtree(temp, ignore_errors=True)
-    for key, value in saved.items():
-        if value is None:
-            os.environ.pop(key, None)
-        else:
-            os.environ[key] = value
+pytestmark = [pytest.mark.ray,
+              pytest.mark.skipif(not _can_make_namespaces(),
+                                 reason="needs root, `ip netns` and the ray command line")]
+
+
+@pytest.fixture()
+def loopback_namespace():
+    """A network namespace with only ``lo`` up; removed afterwards."""
+    name = f"acil-ray-{os.getpid()}-{secrets.token_hex(3)}"
+    subprocess.run(["ip", "netns", "add", name], check=True, timeout=30)
+    try:
+        subprocess.run(["ip", "netns", "exec", name, "ip", "link", "set", "lo", "up"],
+                       check=True, timeout=30)
+        yield name
+    finally:
+        subprocess.run(["ip", "netns", "del", name], timeout=30)
 
 
 def _tiny_protocol(tmp_path) -> Path:
@@ -71,23 +62,50 @@ def _tiny_protocol(tmp_path) -> Path:
     return path
 
 
-def _finals(out: Path) -> dict[str, dict]:
+def _finals(out: Path) -> dict[str, tuple]:
     finals = {}
     for path in sorted(out.glob("runs/**/result.json")):
         r = json.loads(path.read_text())
-        finals[str(path.parent.relative_to(out))] = (r["final"], r["best_step"])
+        finals[str(path.parent.relative_to(out))] = [r["final"], r["best_step"]]
     for path in sorted(out.glob("dtwil/**/result.json")):
         r = json.loads(path.read_text())
-        finals[str(path.parent.relative_to(out))] = (r["surrogate_return_mean"],
-                                                     r["best_dtw_mean"], r["env_steps"])
+        finals[str(path.parent.relative_to(out))] = [r["surrogate_return_mean"],
+                                                     r["best_dtw_mean"], r["env_steps"]]
     return finals
 
 
-def test_ray_backend_gives_the_cells_of_the_process_pool(cluster, tmp_path):
+#: Runs inside the namespace: start a head node, run the grid through it, stop the node.
+CLUSTER_RUN = textwrap.dedent("""
+    import os, subprocess, sys
+    ray_cli, protocol, out, temp = sys.argv[1:5]
+    subprocess.run([ray_cli, "start", "--head", "--node-ip-address=127.0.0.1", "--port=6380",
+                    "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats",
+                    f"--temp-dir={temp}"], check=True, capture_output=True, timeout=180)
+    try:
+        from acil.reproduce import reproduce
+        statuses = reproduce(protocol, out, backend="ray", address="127.0.0.1:6380",
+                             log=lambda *_: None)
+        print(",".join(s["status"] for s in statuses))
+    finally:
+        import ray
+        ray.shutdown()
+        subprocess.run([ray_cli, "stop", "--force"], capture_output=True, timeout=120)
+""")
+
+
+def test_ray_backend_gives_the_cells_of_the_process_pool(loopback_namespace, tmp_path):
     protocol = _tiny_protocol(tmp_path)
     local, remote = tmp_path / "local", tmp_path / "ray"
     a = reproduce(str(protocol), local, workers=2, log=lambda *_: None)
-    b = reproduce(str(protocol), remote, backend="ray", address=cluster, log=lambda *_: None)
-    assert [s["status"] for s in a] == [s["status"] for s in b] == ["done"] * 3
-    assert _finals(local) == _finals(remote)
-    assert len(_finals(remote)) == 3
+    # Ray >= 2.61 authenticates every cluster with a token: a fresh secret for this one
+    env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(16),
+           "RAY_USAGE_STATS_ENABLED": "0"}
+    temp = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))  # short: Ray's socket paths
+    done = subprocess.run(["ip", "netns", "exec", loopback_namespace, sys.executable, "-c",
+                           CLUSTER_RUN, str(RAY), str(protocol), str(remote), str(temp)],
+                          capture_output=True, text=True, env=env, timeout=600)
+    shutil.rmtree(temp, ignore_errors=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.strip().splitlines()[-1] == "done,done,done"
+    assert [s["status"] for s in a] == ["done"] * 3
+    assert _finals(local) == _finals(remote) and len(_finals(remote)) == 3
