@@ -17,7 +17,11 @@ ALLOWED = {"acgym": set(), "surrogate": {"acgym"}, "baselines": {"acgym"},
 
 def _imports(path: Path) -> list[tuple[int, str]]:
     """``(line, top-level module)`` of every import in ``path``, lazy ones included."""
-    tree = ast.parse(path.read_text(), filename=str(path))
+    return _imports_of(ast.parse(path.read_text(), filename=str(path)))
+
+
+def _imports_of(tree: ast.AST) -> list[tuple[int, str]]:
+    """``(line, top-level module)`` of every import below ``tree``."""
     out = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -63,16 +67,6 @@ def test_no_import_of_ours_is_silenced(package):
             if ours and catches:
                 bad.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert not bad, "imports of our modules inside try/except ImportError:\n" + "\n".join(bad)
-
-
-def _imports_of(stmt: ast.stmt) -> list[tuple[int, str]]:
-    out = []
-    for node in ast.walk(stmt):
-        if isinstance(node, ast.Import):
-            out += [(node.lineno, a.name.split(".")[0]) for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            out.append((node.lineno, node.module.split(".")[0]))
-    return out
 
 
 def test_the_checker_sees_a_back_edge(tmp_path):
