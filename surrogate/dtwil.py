@@ -60,6 +60,7 @@ from surrogate.config import (
     ConfigError,
     DTWILConfig,
     ModelConfig,
+    _env_identity,
     make_config,
 )
 from surrogate.episode import (
@@ -180,15 +181,7 @@ def _constrained_env(env: Any, config: DTWILConfig) -> tuple[gym.Env, Any, str |
     except AttributeError:
         raise ConfigError("the env has no action constraint: wrap it in "
                           "acgym.wrappers.ActionConstraintWrapper(env, constraint)") from None
-    spec_id = getattr(getattr(env, "spec", None), "id", None)
-    env_id = spec_id
-    if spec_id is not None:
-        from acgym.errors import UnknownTaskError
-
-        try:
-            env_id = get_task(spec_id).base_id
-        except UnknownTaskError:
-            pass
+    env_id, _ = _env_identity(env)  # the task's base env for an ACIL id, else the spec id
     return env, constraint, env_id, made
 
 

@@ -51,10 +51,10 @@ def update_manifest(protocol: Protocol, dest: str | os.PathLike,
     budget, seed, command, sha256 and size; paths relative to the manifest's parent's parent,
     the repository root). Entries under ``dest`` are replaced; others are kept. Returns the
     number of entries written for ``dest``."""
-    import hashlib
     import json
 
     from acgym.io_utils import atomic_path
+    from acil.reproduce.cells import content_hash
 
     manifest, dest = Path(manifest), Path(dest)
     root = manifest.resolve().parent.parent
@@ -81,7 +81,7 @@ def update_manifest(protocol: Protocol, dest: str | os.PathLike,
                  + (f" --only {cell.task},{cell.method or 'dtwil'}" if cell else "")
                  + f"; acil reproduce {protocol.path.stem} --out OUT --export {prefix[:-1]}",
                  "used_by": f"docs/results/{protocol.path.stem}.md",
-                 "sha256": hashlib.sha256(file.read_bytes()).hexdigest(),
+                 "sha256": content_hash(file),
                  "size": file.stat().st_size}
         new.append(entry)
     content["files"] = kept + new

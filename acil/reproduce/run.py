@@ -13,7 +13,6 @@ import json
 import math
 import os
 import statistics
-import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -423,7 +422,3 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
 def main_exit_code(statuses: list[dict]) -> int:
     """0 when every cell finished (now or before), else 1."""
     return 0 if all(s["status"] in ("done", "skipped") for s in statuses) else 1
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit("use `acil reproduce`")
