@@ -52,6 +52,31 @@ def test_fast_projection_is_feasible_and_matches_reference(task_id, rollout_obs)
 
 
 @pytest.mark.parametrize("task_id", sorted(TASKS))
+def test_row_hot_path_answers_as_the_checked_api(task_id, rollout_obs):
+    """``gather`` + ``feasible_rows`` / ``project_rows`` (the planner's inner loop) give the
+    same booleans and the same bits as ``is_feasible(atol=0)`` and ``project``, in float32
+    torch as the planner runs them, and a subset of rows re-checked alone answers as in the
+    whole batch."""
+    spec = TASKS[task_id]
+    constraint, obs, actions = _pairs(spec, rollout_obs, n=2000, seed=2)
+    t_obs = None if obs is None else torch.as_tensor(obs, dtype=torch.float32)
+    t_act = torch.as_tensor(actions, dtype=torch.float32).clamp(-1.0, 1.0)
+    t_act[:100] = t_act[:100] * 0.01  # rows well inside the set
+    params = constraint.gather(t_obs)
+    rows = constraint.feasible_rows(params, t_act)
+    checked = constraint.is_feasible(t_obs, t_act, atol=0.0, validate=False)
+    assert torch.equal(rows, checked) and bool(rows.any()) and not bool(rows.all())
+    subset = torch.arange(0, len(t_act), 7)
+    alone = constraint.feasible_rows(None if params is None else params[subset], t_act[subset])
+    assert torch.equal(alone, rows[subset])
+    assert torch.equal(constraint.project_rows(params, t_act),
+                       constraint.project(t_obs, t_act, validate=False))
+    nan = t_act.clone()
+    nan[0, 0] = float("nan")
+    assert not bool(constraint.feasible_rows(params, nan)[0])
+
+
+@pytest.mark.parametrize("task_id", sorted(TASKS))
 def test_torch_projection_equals_numpy(task_id, rollout_obs):
     spec = TASKS[task_id]
     constraint, obs, actions = _pairs(spec, rollout_obs, n=2000, seed=1)

@@ -53,6 +53,46 @@ def test_erc_mixes_exactly():
     torch.testing.assert_close(used[:, 2:], samples[:, 2:])  # beyond h_erc: untouched
 
 
+def _redraw_then_project_whole_batch(c, states, actions, redraw, tries):
+    """The rejection step written on the checked API: every round re-checks the whole batch."""
+    bad = ~c.is_feasible(states, actions, atol=0.0, validate=False)
+    for _ in range(tries):
+        if not bool(bad.any()):
+            return actions
+        actions = actions.clone()
+        actions[bad] = redraw(0, int(bad.sum()))
+        bad = ~c.is_feasible(states, actions, atol=0.0, validate=False)
+    actions = actions.clone()
+    actions[bad] = c.project(states[bad], actions[bad], validate=False)
+    return actions
+
+
+@pytest.mark.parametrize("tries", [0, 1, 3])
+def test_rejection_step_rechecks_only_redrawn_rows_with_the_same_result(tries):
+    """The objective's rejection sampling re-checks only the rows it redrew, on the constraint's
+    row path; it returns exactly (bit for bit, same draws) what redrawing and re-checking the
+    whole batch on the checked API returns, and every action it returns is feasible."""
+    from acgym.constraints import Orthoplex
+
+    c = Orthoplex(2, (2, 3), 0.5)
+    gen = torch.Generator().manual_seed(0)
+    states = torch.randn((200, 4), generator=gen) * 2.0
+    samples = (torch.randn((200, 2), generator=gen) * 0.7).clamp(-1.0, 1.0)
+    cfg = PlannerConfig(horizon=1, population=200, rejection_tries=tries)
+    objective = AlignmentObjective(IntegratorModel(), c, cfg)
+
+    def redraw_from(seed):
+        g = torch.Generator().manual_seed(seed)
+        return lambda h, k: (torch.randn((k, 2), generator=g) * 0.7).clamp(-1.0, 1.0)
+
+    ours = objective._make_feasible(c.gather(states), samples.clone(), 0, redraw_from(1))
+    reference = _redraw_then_project_whole_batch(c, states, samples.clone(), redraw_from(1),
+                                                 tries)
+    assert torch.equal(ours, reference)
+    assert bool(c.is_feasible(states, ours, atol=1e-6).all())
+    assert not bool(c.is_feasible(states, samples, atol=0.0).all())  # the test redraws
+
+
 @pytest.mark.parametrize("full_segment", [True, False])
 def test_exact_tracking_is_the_minimiser_only_with_the_full_segment(full_segment):
     """Candidates hold ``s_0..s_H``; scored against ``H + 1`` expert states, following the

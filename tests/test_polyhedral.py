@@ -364,6 +364,12 @@ def test_from_projection_state_dependent_and_torch():
     torch.testing.assert_close(out, torch.tensor([[0.3, 0.4], [0.1, 0.0]]))
     assert c.is_feasible(obs, out).tolist() == [True, True]
     torch.testing.assert_close(c.violation(obs, a), torch.tensor([4.5, 0.0]))
+    # the planner's row path asks the user's is_feasible_fn, not a distance to the projection
+    params = c.gather(obs)
+    assert torch.equal(params, obs)
+    assert c.feasible_rows(params, a).tolist() == [False, True]
+    assert c.feasible_rows(params, out).tolist() == [True, True]
+    torch.testing.assert_close(c.project_rows(params, a), out)
     with pytest.raises(InvalidConstraintError, match="pass the observation|obs_dim"):
         Constraint.from_projection(project, feasible, act_dim=2, obs_dim=0)
 

@@ -102,6 +102,31 @@ class Constraint(ABC):
             raise InvalidActionError(f"unknown projection method {method!r}; use 'fast' or 'qp'")
         return out.reshape(*lead, self.act_dim)
 
+    # ------------------------------------------------------------------ unchecked hot path
+    def gather(self, obs):
+        """The observation entries the constraint reads, for :meth:`feasible_rows` and
+        :meth:`project_rows`: ``obs (N, obs_dim) -> (N, len(obs_indices))``, or ``None`` when the
+        constraint reads none. Gather once and reuse it for every check and projection at the
+        same states (a planner's redraw rounds)."""
+        if not self.needs_obs:
+            return None
+        return B.to_float(obs[..., list(self.obs_indices)]).reshape(-1, len(self.obs_indices))
+
+    def feasible_rows(self, params, actions):
+        """``is_feasible(obs, actions, atol=0.0, validate=False)`` on flat rows, without the
+        input handling: ``params`` from :meth:`gather` (rows matching ``actions``) and
+        ``actions (N, act_dim)`` of one floating kind. Returns ``(N,)`` booleans; the answer
+        of each row depends on that row only, so a subset may be re-checked alone. A NaN
+        action or parameter is infeasible. For planners' inner loops; anything else should
+        call :meth:`is_feasible`."""
+        inside = B.amax(abs(actions), axis=-1) <= 1.0
+        return inside & (self._excess(params, actions) <= 0.0)
+
+    def project_rows(self, params, actions):
+        """:meth:`project` (``method="fast"``, unvalidated) on flat rows: ``params`` from
+        :meth:`gather`, ``actions (N, act_dim)``; returns ``(N, act_dim)``."""
+        return self._project_fast(params, actions)
+
     @classmethod
     def from_projection(cls, project_fn, is_feasible_fn, *, act_dim: int,
                         obs_dim: int | None = None, name: str = "callable",

@@ -81,6 +81,14 @@ class CallableConstraint(Constraint):
         own = own.to(device=flat.device).bool() if B.is_torch(own) else own.astype(bool)
         return (own & inside).reshape(lead)
 
+    def feasible_rows(self, params, actions):
+        """``is_feasible_fn``'s answer and the box, unvalidated, on flat rows ``(N,)``."""
+        inside = B.amax(abs(actions), axis=-1) <= 1.0
+        own = self._call(self.is_feasible_fn, "is_feasible_fn", params, actions,
+                         (len(actions),))
+        own = own.to(device=actions.device).bool() if B.is_torch(own) else own.astype(bool)
+        return own & inside
+
     def _params(self):
         return {"obs_dim": self.obs_dim, "project_fn": "<callable>"}
 

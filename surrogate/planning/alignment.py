@@ -113,10 +113,9 @@ class PlannerConfig:
     """Score the ``H + 1`` candidate states ``s_0..s_H`` against the ``H + 1`` expert states
     ``s_e[t_pg..t_pg+H]`` (inclusive, so a candidate that follows the expert exactly costs 0 and
     both sequences have equal length before the progression drops the final expert state, as
-    the paper's appendix describes). ``False`` scores them against only ``H`` expert states
-    (the first four sessions' objective): then exact tracking is not the minimiser, the
-    cheapest plans lag the expert and the progression falls behind (see
-    docs/results/dtwil_history.md, "Fifth session: an off-by-one in the objective")."""
+    the paper's appendix describes). ``False`` scores them against only ``H`` expert states:
+    then exact tracking is not the minimiser, the cheapest plans lag the expert and the
+    progression falls behind (docs/design.md, "What we tried")."""
     model_dtype: str = "float32"
     """Precision of the dynamics network inside the planner: ``"float32"`` or ``"bfloat16"``
     (several times faster on CPUs with AMX/AVX-512-BF16 and on GPUs; see
@@ -166,34 +165,36 @@ class AlignmentObjective:
         self.state, self.segment, self.expert_actions = state, segment, expert_actions
         self.best_cost, self.best_advance = float("inf"), 0
 
-    def _feasible(self, states: torch.Tensor, actions: torch.Tensor, h: int, redraw):
+    def _feasible(self, params, actions: torch.Tensor, h: int, redraw):
         if self.samples_are_feasible:
             return actions
         with TIMER.phase("planning/constraint"):
-            return self._make_feasible(states, actions, h, redraw)
+            return self._make_feasible(params, actions, h, redraw)
 
-    def _make_feasible(self, states: torch.Tensor, actions: torch.Tensor, h: int, redraw):
-        """Rejection sampling, then the exact projection, of ``actions (P, A)`` at
-        ``states (P, obs_dim)``."""
+    def _make_feasible(self, params, actions: torch.Tensor, h: int, redraw):
+        """Rejection sampling, then the exact projection, of ``actions (P, A)`` at the states
+        whose constraint parameters are ``params`` (``Constraint.gather``, ``(P, k)`` or
+        ``None``). A redraw round re-checks only the rows it redrew: every other row keeps
+        its answer."""
         c = self.constraint
-        obs = states if c.needs_obs else None
-        bad = ~c.is_feasible(obs, actions, atol=0.0, validate=False)
+        bad = torch.nonzero(~c.feasible_rows(params, actions)).squeeze(1)
         TIMER.count("constraint/checked", len(actions))
+        if len(bad):
+            actions = actions.clone()
         for _ in range(self.config.rejection_tries):
-            n_bad = int(bad.sum())
+            n_bad = len(bad)
             if n_bad == 0:
                 return actions
             TIMER.count("constraint/redrawn", n_bad)
-            actions = actions.clone()
-            actions[bad] = redraw(h, n_bad)
-            bad = ~c.is_feasible(obs, actions, atol=0.0, validate=False)
-        if bool(bad.any()):
-            if TIMER.enabled:
-                TIMER.count("constraint/projected", int(bad.sum()))
+            fresh = redraw(h, n_bad)
+            actions[bad] = fresh
+            rows = None if params is None else params[bad]
+            bad = bad[~c.feasible_rows(rows, fresh)]
+        if len(bad):
+            TIMER.count("constraint/projected", len(bad))
             with TIMER.phase("planning/projection"):
-                actions = actions.clone()
-                actions[bad] = c.project(None if obs is None else obs[bad], actions[bad],
-                                         validate=False).to(actions.dtype)
+                rows = None if params is None else params[bad]
+                actions[bad] = c.project_rows(rows, actions[bad]).to(actions.dtype)
         return actions
 
     def rollout(self, samples: torch.Tensor, redraw) -> tuple[torch.Tensor, torch.Tensor]:
@@ -210,15 +211,16 @@ class AlignmentObjective:
         states[:, 0] = self.state
         used = torch.empty_like(samples)
         cfg = self.config
+        c = self.constraint
         for h in range(H):
             s = states[:, h]
-            a = self._feasible(s, samples[:, h], h, redraw)
+            params = c.gather(s)
+            a = self._feasible(params, samples[:, h], h, redraw)
             if cfg.erc_beta > 0 and self.expert_actions is not None and h < min(
                     cfg.erc_horizon, len(self.expert_actions)):
                 expert = self.expert_actions[h].expand(P, A)
-                obs = s if self.constraint.needs_obs else None
                 with TIMER.phase("planning/projection"):
-                    expert = self.constraint.project(obs, expert, validate=False).to(a.dtype)
+                    expert = c.project_rows(params, expert).to(a.dtype)
                 a = cfg.erc_beta * expert + (1 - cfg.erc_beta) * a
             used[:, h] = a
             with TIMER.phase("planning/model"):
