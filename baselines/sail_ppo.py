@@ -28,9 +28,9 @@ class SAILPPO(PPO):
                    = 2 sigma_p^2 KL(N(mu, sigma^2) || N(mu_p, sigma_p^2)) + const
 
     (SAIL's ``meta_ppo_step`` with ``lam2 = 2 sigma_p^2``, ``lam1 = ppo_coef``), where ``mu_p``
-    is :attr:`prior_mean_fn` (set by :class:`SAIL`; plain PPO while it is None). With
-    :attr:`freeze_policy` only the value function learns. Saved and loaded as any PPO
-    (``PPO.load`` restores the policy; the prior is not saved).
+    is :attr:`prior_mean_fn` (set by :class:`~baselines.sail.SAIL`; plain PPO while it is
+    None). With :attr:`freeze_policy` only the value function learns. Saved and loaded as any
+    PPO (``PPO.load`` restores the policy; the prior is not saved).
 
     Args:
         prior_std: ``sigma_p`` in action units (default ``sqrt(0.005)``, SAIL's ``lam2=0.01``).

@@ -69,7 +69,7 @@ def load(
 
     Args:
         source: ``"acil/maze2d-expert-v0"``, a Minari dataset directory, or an ``.hdf5`` file.
-        validate: run :func:`validate` (shapes, finiteness, bounds).
+        validate: run :func:`~acgym.datasets.dataset.validate` (shapes, finiteness, bounds).
         constraint_checker: check every action against it too (needs ``validate=True``); use it
             for surrogate data with the constraint recorded in ``metadata.constraint``.
         root: look the id up in this root only.

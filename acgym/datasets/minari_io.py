@@ -78,7 +78,7 @@ def save_minari(
     The files are what ``minari.load_dataset(dataset_id)`` reads with
     ``MINARI_DATASETS_PATH=<root>``; arrays are gzip-compressed (Minari reads them transparently).
     Per-step infos are stored with one entry per step (Minari's own collector adds the reset
-    info first; :func:`load` accepts both).
+    info first; :func:`~acgym.datasets.loading.load` accepts both).
 
     Args:
         trajectories: ``Trajectory`` objects, or a ``Dataset``.

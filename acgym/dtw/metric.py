@@ -174,9 +174,10 @@ def d_dtw_rollouts(
 ) -> np.ndarray:
     """:func:`d_dtw` of each of several rollouts: ``(K,)``; report the mean over rollouts.
 
+    The other arguments are those of :func:`d_dtw`.
+
     Args:
         rollouts: sequence of ``(T_k, d)`` rollout observation sequences.
-        Others: as :func:`d_dtw`.
     """
     check_window(window)
     rolls = _trajectories(rollouts, "rollouts")
@@ -205,11 +206,11 @@ def expert_floor(
 
     Demo ``i`` is scored exactly as a rollout would be (same normaliser, fit on all ``N``
     demos, demo ``i`` included), with the nearest demo taken over ``j != i``. Its mean is the
-    level an imitator that behaves like another expert demo would reach.
+    level an imitator that behaves like another expert demo would reach. The other arguments
+    are those of :func:`d_dtw`.
 
     Args:
         expert_trajectories: sequence of ``N >= 2`` ``(T_i, d)`` expert observation sequences.
-        Others: as :func:`d_dtw`.
 
     Raises:
         InvalidActionError: fewer than two demos.

@@ -185,7 +185,8 @@ class Maze2dEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Observation ``(6,)`` float64: ``[x, y, vx, vy, goal_x, goal_y]`` (see :data:`OBS_INDEX`).
     Action ``(2,)`` float32 in ``[-1, 1]``: force along x and y (finite actions outside the box
-    are clipped by PointMaze; NaN, inf or a wrong shape raise :class:`InvalidActionError`).
+    are clipped by PointMaze; NaN, inf or a wrong shape raise
+    :class:`~acgym.errors.InvalidActionError`).
     Reward ``1.0`` on the step that brings the ball within :data:`SUCCESS_RADIUS` of the goal
     (which terminates the episode), else ``0.0``. ``truncated`` after ``max_episode_steps``
     steps. ``info["success"]`` on reset and every step.

@@ -56,7 +56,8 @@ class CompareConfig:
         experts: task label -> expert dataset (id or path), overriding
             :data:`EXPERT_DATASETS`.
         surrogates: task label -> surrogate dataset path.
-        surrogate_dir: folder searched for surrogate datasets (see :func:`find_surrogate`).
+        surrogate_dir: folder searched for surrogate datasets (see
+            :func:`~acil.compare.data.find_surrogate`).
         workers: processes of the local pool (1: run in this process).
         backend: ``"local"`` or ``"ray"``.
         ray_address: Ray cluster address (None: start or join a local one).

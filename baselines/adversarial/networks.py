@@ -96,9 +96,10 @@ class RewardNet(nn.Module):
 class BasicRewardNet(RewardNet):
     """An MLP of the selected inputs: ``r(s, a, s', d)``.
 
+    The other arguments are those of :class:`RewardNet`.
+
     Args:
         hidden: hidden layer widths (default ``(256, 256)``).
-        Others: as :class:`RewardNet`.
     """
 
     def __init__(self, observation_space, action_space, *, hidden: Sequence[int] = (256, 256),
@@ -114,12 +115,13 @@ class ShapedRewardNet(RewardNet):
     """AIRL's reward ``f = g(s[, a]) + gamma * (1 - done) * h(s') - h(s)``.
 
     ``g`` reads the state (and the action when ``use_action``); ``h`` is a state potential.
+    The other arguments are those of :class:`RewardNet` (``use_next_state`` / ``use_done``
+    must be False: ``g`` is a function of ``(s, a)`` only).
 
     Args:
         discount: ``gamma`` of the shaping (use the generator's).
-        hidden: hidden widths of ``g``; ``potential_hidden`` of ``h``.
-        Others: as :class:`RewardNet` (``use_next_state`` / ``use_done`` must be False:
-            ``g`` is a function of ``(s, a)`` only).
+        hidden: hidden widths of ``g``.
+        potential_hidden: hidden widths of ``h``.
     """
 
     def __init__(self, observation_space, action_space, *, discount: float = 0.99,

@@ -220,7 +220,8 @@ class AdversarialTrainer(Learner):
 
     def reward_fn(self, obs: np.ndarray, acts: np.ndarray, next_obs: np.ndarray,
                   dones: np.ndarray) -> np.ndarray:
-        """The :class:`RewardFn` given to the env wrapper: ``(n, ...)`` -> ``(n,)``."""
+        """The :class:`~baselines.adversarial.reward_wrapper.RewardFn` given to the env wrapper:
+        ``(n, ...)`` -> ``(n,)``."""
         t = [th.as_tensor(np.asarray(x), dtype=th.float32, device=self.device)
              for x in (obs, acts, next_obs, dones)]
         self.reward_net.eval()

@@ -15,9 +15,10 @@ Two things are folded away at snapshot time, neither of which changes the functi
   the last layer.
 
 The ``N(0, 1)`` draws come from ``torch.randn`` with the caller's generator in the same order as
-:meth:`ProbabilisticEnsemble.step`, so a seed gives the same noise. (A numba kernel for the
-sampling tail was tried and measured 6x slower than the torch operations it would replace:
-scalar ``exp``/``log1p`` per element against torch's vectorised ones.)
+:meth:`~surrogate.models.ensemble.ProbabilisticEnsemble.step`, so a seed gives the same noise.
+(A numba kernel for the sampling tail was tried and measured 6x slower than the torch
+operations it would replace: scalar ``exp``/``log1p`` per element against torch's vectorised
+ones.)
 """
 
 from __future__ import annotations

@@ -89,9 +89,9 @@ class MazeSimulatorModel(_MujocoStepModel):
 
 
 def policy_rollout_candidates(policy, model, constraint, horizon: int):
-    """``candidate_fn`` for :class:`AlignmentController`: the SB3 ``policy`` rolled out for
-    ``horizon`` steps through ``model`` from the real state, each action projected at the
-    predicted state it is applied at; ``(1, horizon, A)``."""
+    """``candidate_fn`` for :class:`~surrogate.planning.alignment.AlignmentController`: the SB3
+    ``policy`` rolled out for ``horizon`` steps through ``model`` from the real state, each
+    action projected at the predicted state it is applied at; ``(1, horizon, A)``."""
 
     def candidates(obs: np.ndarray, t_pg: int) -> torch.Tensor:
         s = torch.as_tensor(obs, dtype=torch.float32)[None]
