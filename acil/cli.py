@@ -137,6 +137,19 @@ def _cmd_evaluate(args) -> int:
     return 0
 
 
+def _cmd_render(args) -> int:
+    from acil.render import check_video_path, parse_size, render_policies, write_video
+
+    out, size = check_video_path(args.out), parse_size(args.size)
+    frames = render_policies(args.task, args.policy or [], labels=args.label,
+                             experts=args.experts, episodes=args.episodes, demo=args.demo,
+                             seed=args.seed, max_steps=args.max_steps, size=size, fps=args.fps,
+                             every=args.every)
+    write_video(frames, out, fps=args.fps)
+    print(f"wrote {out}: {len(frames)} frames, {frames.shape[2]}x{frames.shape[1]} pixels")
+    return 0
+
+
 def _cmd_reproduce(args) -> int:
     from acil.protocol import load_protocol
     from acil.reproduce.report import write_report
@@ -265,6 +278,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=10_000, help="episode k resets with seed+k")
     p.add_argument("--experts", default=None, help="expert dataset for d_DTW")
     p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("render", help="side-by-side video of policies (and the expert) on a "
+                       "task, from the same start")
+    p.add_argument("--task", required=True)
+    p.add_argument("--policy", action="append", help="policy .zip (acil bc) or a learner's "
+                   "best_model.zip (repeatable: one panel each)")
+    p.add_argument("--label", action="append", help="panel name of the policy at the same "
+                   "position (repeatable; default: from the file name)")
+    p.add_argument("--experts", default=None, help="expert dataset: adds the demo as the first "
+                   "panel, and every panel starts at the demo's first state")
+    p.add_argument("--demo", type=int, default=0, help="demo of the first episode")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--seed", type=int, default=10_000, help="episode k resets with seed+k")
+    p.add_argument("--max-steps", type=int, default=None, help="default: the env's limit")
+    p.add_argument("--fps", type=float, default=20.0)
+    p.add_argument("--every", type=int, default=None, help="env steps per frame (default: "
+                   "real time at --fps)")
+    p.add_argument("--size", default="160x160", help="one panel, WIDTHxHEIGHT pixels")
+    p.add_argument("--out", required=True, help="video.gif, or video.mp4 (needs imageio-ffmpeg)")
+    p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("export", help="convert datasets between Minari and plain HDF5")
     p.add_argument("src", help="dataset id, Minari data folder or .hdf5 file")
