@@ -79,6 +79,7 @@ class EnvSource:
         self.spec: Any = None
         self.task: str | None = None
         self._instance: gym.Env | None = None
+        self._own_constraint: Any = None  # the constraint inside a given instance's wrapper
         if isinstance(env, str):
             try:
                 task = acgym.get_task(env)
@@ -102,6 +103,8 @@ class EnvSource:
                 raise SettingsError(f"{owner}: the env already holds an ActionConstraintWrapper; "
                                     "leave constraint=None or pass the unwrapped env")
             self._instance = env
+            wrapper = constraint_wrapper(env)
+            self._own_constraint = None if wrapper is None else wrapper.constraint
             self.spec = env.spec
             if self.spec is not None and self.spec.id in acgym.TASKS:
                 self.task = self.spec.id
@@ -131,6 +134,19 @@ class EnvSource:
         from acgym.wrappers import ActionConstraintWrapper
 
         return ActionConstraintWrapper(env, self.constraint, mode="project")
+
+    def active_constraint(self) -> Any:
+        """The constraint the learner's env enforces: the one given, an ACIL task's own, or
+        the one inside a given instance's wrapper (None when the env enforces none)."""
+        if self.constraint is not None:
+            return self.constraint
+        if self._own_constraint is not None:
+            return self._own_constraint
+        if self.task is not None:
+            import acgym
+
+            return acgym.get_task(self.task).make_constraint()
+        return None
 
     def make(self) -> gym.Env:
         """A new env (constrained as the source says), never the given instance.

@@ -188,12 +188,18 @@ class Learner:
                                           stdout=bool(self.verbose))
 
     def _set_demonstrations(self, demonstrations: Any, observation_space: Any,
-                            action_space: Any, *, check_action_bounds: bool) -> None:
+                            action_space: Any, *, check_action_bounds: bool,
+                            expert_actions: str = "raw") -> None:
         """The spaces, the demos as checked ``Transitions`` (:attr:`demos`) and, when they come
         as trajectories, :attr:`expert_trajectories` (the default ``d_dtw`` reference).
 
+        ``expert_actions="projected"`` replaces every demo action by its projection onto the
+        env's constraint at the demo's state (what the constrained robot could have applied
+        there); ``"raw"`` keeps the actions as recorded.
+
         Raises:
             DatasetError: demos that do not fit the spaces.
+            SettingsError: ``"projected"`` for an env that enforces no constraint.
         """
         from baselines.common import as_trajectories, as_transitions, load_demonstrations
 
@@ -203,6 +209,20 @@ class Learner:
                                     check_action_bounds=check_action_bounds)
         self.expert_trajectories = None if hasattr(demonstrations, "obs") else \
             as_trajectories(demonstrations)
+        if expert_actions == "projected":
+            self.demos = self._project_demo_actions(self.demos)
+
+    def _project_demo_actions(self, demos: Any) -> Any:
+        """``demos`` with each action projected at its own state by the env's constraint."""
+        import dataclasses
+
+        constraint = None if self.env_source is None else self.env_source.active_constraint()
+        if constraint is None:
+            raise SettingsError(f"{type(self).__name__}: expert_actions='projected' needs an "
+                                "env that enforces a constraint (an ACIL task, or constraint=)")
+        obs = demos.obs if constraint.needs_obs else None
+        acts = np.asarray(constraint.project(obs, demos.acts), dtype=np.asarray(demos.acts).dtype)
+        return dataclasses.replace(demos, acts=acts)
 
     # ----------------------------------------------------------------- what subclasses give
     @property

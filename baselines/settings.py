@@ -77,6 +77,12 @@ def non_negative(owner: str, **values: Any) -> None:
             raise SettingsError(f"{owner}: {name} must be a finite number >= 0, got {value!r}")
 
 
+#: What an action-reading discriminator compares the learner's applied actions with: the demos'
+#: actions as recorded (``"raw"``, the paper's setting; an unconstrained expert's are often
+#: infeasible) or projected onto the constraint at their own states (``"projected"``).
+EXPERT_ACTIONS = ("raw", "projected")
+
+
 def one_of(owner: str, name: str, value: Any, choices: Iterable[Any], hint: str = "") -> None:
     """``value`` among ``choices``, else :class:`SettingsError` listing them."""
     choices = tuple(choices)

@@ -329,3 +329,33 @@ def test_docs_show_the_snippet():
         return [line.rstrip() for line in text.strip().splitlines() if line.strip()]
 
     assert lines(block) == lines(body)
+
+
+def build(name: str, env, demos, **settings):
+    """Learner ``name`` with its registry defaults and its tiny settings, unlearnt."""
+    entry = LEARNERS[name]
+    return entry.cls(env, demos, **{**entry.defaults, **TINY[name][0], **settings})
+
+
+@pytest.mark.parametrize("name", ["gail", "airl", "cfil_sa"])
+def test_projected_expert_actions_are_the_constraint_s_projection(name, pendulum_demos):
+    """``expert_actions="projected"``: the action-reading discriminators see each demo action
+    projected onto the env's constraint at its state (here ``|a| <= 0.5``); ``"raw"`` keeps
+    the PD expert's torques up to 2."""
+    raw = build(name, pendulum(), pendulum_demos)
+    projected = build(name, pendulum(), pendulum_demos, expert_actions="projected")
+    assert np.abs(raw.demos.acts).max() > BOUND
+    np.testing.assert_array_equal(projected.demos.acts, np.clip(raw.demos.acts, -BOUND, BOUND))
+    np.testing.assert_array_equal(projected.demos.obs, raw.demos.obs)
+
+
+def test_expert_actions_setting_errors(pendulum_demos):
+    from baselines.settings import SettingsError
+
+    with pytest.raises(SettingsError, match="expert_actions must be one of"):
+        build("gail", pendulum(), pendulum_demos, expert_actions="clipped")
+    for name in ("gaifo", "cfil_s"):
+        with pytest.raises(SettingsError, match="reads no expert actions"):
+            build(name, pendulum(), pendulum_demos, expert_actions="projected")
+    with pytest.raises(SettingsError, match="needs an env that enforces a constraint"):
+        build("gail", gym.make("Pendulum-v1"), pendulum_demos, expert_actions="projected")

@@ -46,6 +46,7 @@ class AIRL(AdversarialTrainer):
                  reward_includes_log_pi: bool = False, **settings: Any) -> None:
         self.disc_hidden = tuple(disc_hidden)
         self.use_action = bool(use_action)
+        self.uses_expert_actions = self.use_action
         self.reward_includes_log_pi = bool(reward_includes_log_pi)
         given = settings.get("reward_net")
         if given is not None and not isinstance(given, ShapedRewardNet):

@@ -18,6 +18,8 @@ class GAIfO(GAIL):
     Args: as :class:`~baselines.adversarial.gail.GAIL`.
     """
 
+    uses_expert_actions = False
+
     def default_reward_net(self, observation_space, action_space) -> RewardNet:
         return BasicRewardNet(observation_space, action_space, hidden=self.disc_hidden,
                               use_state=True, use_action=False, use_next_state=True)

@@ -44,7 +44,14 @@ from baselines.adversarial.reward_wrapper import RewardVecEnvWrapper
 from baselines.common import normalizer_kwargs
 from baselines.envs import make_vec_env
 from baselines.learner import Learner
-from baselines.settings import SettingsError, at_least, check_sb3_kwargs, positive
+from baselines.settings import (
+    EXPERT_ACTIONS,
+    SettingsError,
+    at_least,
+    check_sb3_kwargs,
+    one_of,
+    positive,
+)
 
 GENERATORS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 
@@ -107,6 +114,11 @@ class AdversarialTrainer(Learner):
         disc_lr: discriminator Adam learning rate.
         gen_replay_buffer_capacity: newest generator transitions the discriminator draws from
             (default ``gen_train_timesteps``).
+        expert_actions: what the discriminator compares the learner's applied (projected)
+            actions with: ``"raw"`` (default, the paper's), the demos' actions as recorded,
+            often infeasible for the constrained robot and so separable from any applied
+            action for that reason alone; or ``"projected"``, each demo action projected
+            onto the env's constraint at its own state. Only for learners that read actions.
         log_dir: folder for ``progress.csv`` and TensorBoard events (None: nothing written).
         log_formats: SB3 logger formats.
         device: torch device.
@@ -120,6 +132,8 @@ class AdversarialTrainer(Learner):
 
     #: Whether :meth:`logits_expert_is_high` needs ``log pi(a|s)`` (AIRL).
     needs_log_prob = False
+    #: Whether the discriminator reads actions (GAIfO's does not).
+    uses_expert_actions = True
     callback_unit = "round"
 
     def __init__(
@@ -139,6 +153,7 @@ class AdversarialTrainer(Learner):
         demo_batch_size: int = 256,
         disc_lr: float = 3e-4,
         gen_replay_buffer_capacity: int | None = None,
+        expert_actions: str = "raw",
         log_dir: str | os.PathLike | None = None,
         log_formats: Sequence[str] = ("csv", "tensorboard"),
         device: str | th.device = "auto",
@@ -152,6 +167,11 @@ class AdversarialTrainer(Learner):
             at_least(owner, 1, gen_train_timesteps=gen_train_timesteps)
         if gen_replay_buffer_capacity is not None:
             at_least(owner, 1, gen_replay_buffer_capacity=gen_replay_buffer_capacity)
+        one_of(owner, "expert_actions", expert_actions, EXPERT_ACTIONS,
+               "raw: as recorded; projected: projected at their states by the env's constraint")
+        if expert_actions != "raw" and not self.uses_expert_actions:
+            raise SettingsError(f"{owner}: expert_actions={expert_actions!r} changes nothing: "
+                                f"{owner} reads no expert actions; leave it 'raw'")
         generator = resolve_generator(owner, gen_algo)
         if generator is not None:
             check_sb3_kwargs(owner, generator[0], gen_kwargs, policy_kwargs)
@@ -159,7 +179,7 @@ class AdversarialTrainer(Learner):
                     log_formats=log_formats, verbose=verbose)
         venv = make_vec_env(self.env_source, n_envs=int(n_envs), seed=self.seed)
         self._set_demonstrations(demonstrations, venv.observation_space, venv.action_space,
-                                 check_action_bounds=True)
+                                 check_action_bounds=True, expert_actions=expert_actions)
         self._demo_t = {k: th.as_tensor(np.asarray(getattr(self.demos, k)),
                                         dtype=th.float32, device=self.device)
                         for k in ("obs", "acts", "next_obs", "dones")}
