@@ -4,10 +4,11 @@ another protocol, the report, and the command line's one-line errors."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
-from acil.protocol import load_protocol
+from acil.protocol import load_protocol, tomllib
 from acil.reproduce import Cell, ProtocolMismatchError, estimate_minutes, plan, reproduce
 from acil.reproduce import run as run_module
 from acil.reproduce.report import write_report
@@ -71,7 +72,9 @@ def test_estimates_come_from_the_records_or_finished_cells():
     assert estimate_minutes(p, Cell("dtwil", "M+B", 0), {}) == 90
     assert estimate_minutes(p, Cell("dtwil", "W+B", 0), {}) is None  # never measured
     cell = Cell("learner", "H+B", 0, "gail", "original")
-    assert estimate_minutes(p, cell, {}) == 4
+    costs = tomllib.loads((Path(__file__).parents[1] / "acil/costs.toml").read_text())
+    recorded = costs["learners"]["gail"]
+    assert estimate_minutes(p, cell, {}) == recorded  # no H+B cell yet: the record
     finished = {Cell("learner", "H+M", 1, "gail", "original"): {"wall_time_s": 600.0}}
     assert estimate_minutes(p, cell, finished) == 10  # same method on the same env family
 
