@@ -101,6 +101,11 @@ class DTWILConfig:
             raise ConfigError("bound applies to a registered task; for your own env, build its "
                               "constraint with the bound you want")
         validate_planner(self.planner)
+        if self.planner.population % self.model.ensemble_size:
+            raise ConfigError(
+                f"planner.population ({self.planner.population}) must be a multiple of "
+                f"model.ensemble_size ({self.model.ensemble_size}): each member propagates "
+                "population / ensemble_size candidates (TS-inf)")
 
     @classmethod
     def from_dict(cls, data: dict) -> DTWILConfig:

@@ -115,6 +115,8 @@ def test_env_presets_generic_and_registered():
     ({"model": {"hidden": 2.5}}, "model.hidden must be an integer >= 1"),
     ({"planner": {"horizn": 3}}, "unknown planner setting"),
     ({"device": "tpu"}, "device must be"),
+    ({"planner": {"population": 101}}, r"planner.population \(101\) must be a multiple of "
+                                        r"model.ensemble_size \(5\)"),
 ])
 def test_bad_settings_name_the_field_before_any_work(overrides, message):
     with pytest.raises(ConfigError, match=message):
