@@ -102,9 +102,27 @@ def test_a_tiny_grid_runs_end_to_end_with_provenance(grid):
                                                    "dtwil/M-B/seed0/surrogate.hdf5"]
     assert all(len(d["sha256"]) == 64 for d in prov["data"])
     assert prov["packages"]["torch"] and "commit" in prov["git"] and prov["wall_s"] > 0
+    for record in (prov, dtwil["provenance"]):  # one start each, with the code it ran
+        assert [set(v) for v in record["code_versions"]] == [{"commit", "dirty", "started"}]
+        assert record["code_versions"][0]["commit"] == record["git"]["commit"]
     assert result["final_seed"] == 2_000_000 and result["final"]["n_episodes"] == 2
     bc = json.loads((out / "runs/M-B/bc/original/seed0/result.json").read_text())
     assert bc["best_step"] in (10, 20)  # chosen on the validation starts, in gradient steps
+
+
+def test_every_start_of_a_cell_is_recorded_with_its_code(tmp_path, monkeypatch):
+    """A resumed cell lists the commit of each start (here two, the second on other code)."""
+    from acil.reproduce import cells
+
+    first = cells.record_code_version(tmp_path)
+    monkeypatch.setattr(cells, "git_commit", lambda root=None: {"commit": "f" * 40,
+                                                                 "dirty": False})
+    both = cells.record_code_version(tmp_path)
+    assert both[0] == first[0] and both[1]["commit"] == "f" * 40 and len(both) == 2
+    p = load_protocol("table1")
+    record = cells.provenance(p, Cell("dtwil", "M+B", 0), {}, [], folder=tmp_path)
+    assert record["code_versions"] == both
+    assert "code_versions" not in cells.provenance(p, Cell("dtwil", "M+B", 0), {}, [])
 
 
 def test_a_finished_grid_is_skipped(grid, monkeypatch):

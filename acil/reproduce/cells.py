@@ -24,6 +24,7 @@ import json
 import os
 import platform
 import subprocess
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -246,17 +247,40 @@ def data_record(source: str | os.PathLike, out: str | os.PathLike) -> dict[str, 
     return {"source": shown, "sha256": content_hash(path)}
 
 
+#: A cell folder's record of every start of the cell (the first run, then each resume).
+CODE_VERSIONS_FILE = "code_versions.json"
+
+
+def record_code_version(folder: str | os.PathLike) -> list[dict[str, Any]]:
+    """Append this start of a cell to ``folder/code_versions.json`` (atomically): the commit and
+    whether the tree was dirty, and the UTC time. A cell resumed on other code then shows every
+    commit it ran under, not only the last. Returns the whole list."""
+    path = Path(folder) / CODE_VERSIONS_FILE
+    starts = json.loads(path.read_text()) if path.exists() else []
+    starts.append({**git_commit(), "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(starts, indent=1))
+    os.replace(tmp, path)
+    return starts
+
+
 def provenance(protocol: Protocol, cell: Cell, settings: dict[str, Any],
-               data: list[dict[str, str]], wall_s: float | None = None) -> dict[str, Any]:
-    """The provenance record stored in a cell's ``result.json``."""
+               data: list[dict[str, str]], wall_s: float | None = None,
+               folder: str | os.PathLike | None = None) -> dict[str, Any]:
+    """The provenance record stored in a cell's ``result.json``; with the cell's ``folder``,
+    also ``code_versions``: every start of the cell (:func:`record_code_version`)."""
     import torch
 
     device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu"
-    return {"protocol": protocol.version, "protocol_sha256": protocol.sha256,
-            "cell": asdict(cell), "settings": settings, "git": git_commit(),
-            "packages": package_versions(), "device": device,
-            "torch_threads": torch.get_num_threads(), "host": platform.node(),
-            "data": data, "wall_s": wall_s}
+    record = {"protocol": protocol.version, "protocol_sha256": protocol.sha256,
+              "cell": asdict(cell), "settings": settings, "git": git_commit(),
+              "packages": package_versions(), "device": device,
+              "torch_threads": torch.get_num_threads(), "host": platform.node(),
+              "data": data, "wall_s": wall_s}
+    versions = None if folder is None else Path(folder) / CODE_VERSIONS_FILE
+    if versions is not None and versions.exists():
+        record["code_versions"] = json.loads(versions.read_text())
+    return record
 
 
 def load_stored(out: str | os.PathLike, cell: Cell) -> dict[str, Any] | None:

@@ -33,6 +33,7 @@ from acil.reproduce.cells import (
     load_stored,
     plan,
     provenance,
+    record_code_version,
 )
 
 PROTOCOL_COPY = "protocol.toml"
@@ -131,7 +132,7 @@ def run_dtwil_cell(protocol: Protocol, cell: Cell, out: Path, progress: bool = F
         "episode_lengths": [int(h["steps"]) for h in history],
         "wall_time_s": wall,
         "provenance": provenance(protocol, cell, cell_settings(protocol, cell),
-                                 [data_record(source, out)], wall_s=wall),
+                                 [data_record(source, out)], wall_s=wall, folder=folder),
     }
     _write_result(folder / RESULT_FILE, payload)
     return payload
@@ -146,7 +147,8 @@ def run_learner_cell(protocol: Protocol, cell: Cell, out: Path) -> dict:
     data = [data_record(_expert_source(cell.task), out)]
     if cell.data == "surrogate":
         data.append(data_record(config.surrogates[cell.task], out))
-    record = provenance(protocol, cell, cell_settings(protocol, cell), data)
+    record = provenance(protocol, cell, cell_settings(protocol, cell), data,
+                        folder=out / cell.folder)
     status = execute_run(RunSpec(cell.task, cell.method, cell.data, cell.seed), config,
                          extra={"provenance": record})
     if status["status"] == "failed":
@@ -170,6 +172,7 @@ def execute_cell(protocol_path: str, cell: Cell, out: str, progress: bool = Fals
     folder.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     try:
+        record_code_version(folder)
         if cell.kind == "dtwil":
             run_dtwil_cell(protocol, cell, out_path, progress=progress)
         else:
