@@ -34,7 +34,12 @@ from acgym.errors import ACILError
 from baselines.common import normalizer_kwargs
 from baselines.envs import make_vec_env
 from baselines.learner import Learner
-from baselines.settings import EXPERT_ACTIONS, SettingsError, at_least, check_sb3_kwargs, one_of
+from baselines.settings import (
+    SettingsError,
+    at_least,
+    check_expert_actions,
+    check_sb3_kwargs,
+)
 
 Batch = dict[str, th.Tensor]
 """A transition batch: ``obs (B, obs_dim)``, ``acts (B, act_dim)`` (applied), ``policy_acts
@@ -174,11 +179,8 @@ class OffPolicyImitation(Learner):
         policy_kwargs: SB3 policy kwargs (default: :attr:`default_net_arch` and the observation
             normaliser fit on the demos).
         log_every: env steps between logger dumps.
-        expert_actions: what the discriminator compares the learner's applied (projected)
-            actions with: ``"raw"`` (default, the paper's), the demos' actions as recorded,
-            often infeasible for the constrained robot and so separable from any applied
-            action for that reason alone; or ``"projected"``, each demo action projected
-            onto the env's constraint at its own state. Only for learners that read actions.
+        expert_actions: ``"raw"`` (default) or ``"projected"`` demo actions for the
+            discriminator (:func:`~baselines.settings.check_expert_actions`).
         log_dir: folder for ``progress.csv`` and TensorBoard events.
         log_formats: SB3 logger formats.
         device: torch device.
@@ -213,11 +215,7 @@ class OffPolicyImitation(Learner):
     ) -> None:
         owner = type(self).__name__
         at_least(owner, 1, log_every=log_every)
-        one_of(owner, "expert_actions", expert_actions, EXPERT_ACTIONS,
-               "raw: as recorded; projected: projected at their states by the env's constraint")
-        if expert_actions != "raw" and not self.uses_expert_actions:
-            raise SettingsError(f"{owner}: expert_actions={expert_actions!r} changes nothing: "
-                                f"{owner} reads no expert actions; leave it 'raw'")
+        check_expert_actions(owner, expert_actions, self.uses_expert_actions)
         gen_kwargs = dict(gen_kwargs or {})
         if gen_kwargs.pop("replay_buffer_class", RelabelingReplayBuffer) is not \
                 RelabelingReplayBuffer:

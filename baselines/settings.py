@@ -7,6 +7,7 @@
 * :func:`at_least`, :func:`positive`, :func:`non_negative`, :func:`one_of`: the range checks.
 * :func:`known_settings`: the keywords a learner class takes (its ``__init__`` and its bases').
 * :func:`check_known`: unknown keys of a settings dict -> :class:`UnknownSettingError`.
+* :func:`check_expert_actions`: which demo actions an action-reading discriminator compares.
 * :func:`check_sb3_kwargs`: ``gen_kwargs`` / ``policy_kwargs`` checked against the SB3 algorithm
   and policy classes they go to, so a typo fails here and not as a ``TypeError`` inside SB3.
 
@@ -77,10 +78,26 @@ def non_negative(owner: str, **values: Any) -> None:
             raise SettingsError(f"{owner}: {name} must be a finite number >= 0, got {value!r}")
 
 
-#: What an action-reading discriminator compares the learner's applied actions with: the demos'
-#: actions as recorded (``"raw"``, the paper's setting; an unconstrained expert's are often
-#: infeasible) or projected onto the constraint at their own states (``"projected"``).
+#: What an action-reading discriminator compares the learner's applied actions with
+#: (:func:`check_expert_actions`).
 EXPERT_ACTIONS = ("raw", "projected")
+
+
+def check_expert_actions(owner: str, value: str, reads_actions: bool) -> None:
+    """Check a learner's ``expert_actions`` setting: ``"raw"`` (the default, the paper's), the
+    demos' actions as recorded, often infeasible for the constrained robot and so separable
+    from any applied action for that reason alone; or ``"projected"``, each demo action
+    projected onto the env's constraint at its own state. Only a learner whose discriminator
+    reads actions (``reads_actions``) may ask for ``"projected"``.
+
+    Raises:
+        SettingsError: an unknown value, or ``"projected"`` for a learner that reads none.
+    """
+    one_of(owner, "expert_actions", value, EXPERT_ACTIONS,
+           "raw: as recorded; projected: projected at their states by the env's constraint")
+    if value != "raw" and not reads_actions:
+        raise SettingsError(f"{owner}: expert_actions={value!r} changes nothing: {owner} reads "
+                            "no expert actions; leave it 'raw'")
 
 
 def one_of(owner: str, name: str, value: Any, choices: Iterable[Any], hint: str = "") -> None:

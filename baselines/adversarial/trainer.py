@@ -45,11 +45,10 @@ from baselines.common import normalizer_kwargs
 from baselines.envs import make_vec_env
 from baselines.learner import Learner
 from baselines.settings import (
-    EXPERT_ACTIONS,
     SettingsError,
     at_least,
+    check_expert_actions,
     check_sb3_kwargs,
-    one_of,
     positive,
 )
 
@@ -114,11 +113,8 @@ class AdversarialTrainer(Learner):
         disc_lr: discriminator Adam learning rate.
         gen_replay_buffer_capacity: newest generator transitions the discriminator draws from
             (default ``gen_train_timesteps``).
-        expert_actions: what the discriminator compares the learner's applied (projected)
-            actions with: ``"raw"`` (default, the paper's), the demos' actions as recorded,
-            often infeasible for the constrained robot and so separable from any applied
-            action for that reason alone; or ``"projected"``, each demo action projected
-            onto the env's constraint at its own state. Only for learners that read actions.
+        expert_actions: ``"raw"`` (default) or ``"projected"`` demo actions for the
+            discriminator (:func:`~baselines.settings.check_expert_actions`).
         log_dir: folder for ``progress.csv`` and TensorBoard events (None: nothing written).
         log_formats: SB3 logger formats.
         device: torch device.
@@ -167,11 +163,7 @@ class AdversarialTrainer(Learner):
             at_least(owner, 1, gen_train_timesteps=gen_train_timesteps)
         if gen_replay_buffer_capacity is not None:
             at_least(owner, 1, gen_replay_buffer_capacity=gen_replay_buffer_capacity)
-        one_of(owner, "expert_actions", expert_actions, EXPERT_ACTIONS,
-               "raw: as recorded; projected: projected at their states by the env's constraint")
-        if expert_actions != "raw" and not self.uses_expert_actions:
-            raise SettingsError(f"{owner}: expert_actions={expert_actions!r} changes nothing: "
-                                f"{owner} reads no expert actions; leave it 'raw'")
+        check_expert_actions(owner, expert_actions, self.uses_expert_actions)
         generator = resolve_generator(owner, gen_algo)
         if generator is not None:
             check_sb3_kwargs(owner, generator[0], gen_kwargs, policy_kwargs)
