@@ -149,3 +149,30 @@ def test_a_checkpoint_of_other_settings_is_refused(experts, tmp_path, monkeypatc
     assert execute_run(spec, other)["status"] == "done"
     assert read(tmp_path / spec.folder)["best_step"] is not None
     assert not (tmp_path / spec.folder / LEARNER_STATE).exists()
+
+
+def test_shipped_data_is_named_the_same_in_every_checkout(tmp_path):
+    shipped = d.shipped_dataset_root() / "acil" / "maze2d-expert-v0" / "data"
+    assert execute.data_source_name(str(shipped)) == "acgym:acil/maze2d-expert-v0/data"
+    own = tmp_path / "demos.hdf5"
+    own.write_bytes(b"")
+    assert execute.data_source_name(str(own)) == str(own.resolve())
+    assert execute.data_source_name("D4RL/pen/expert-v2") == "D4RL/pen/expert-v2"
+
+
+def test_a_checkpoint_written_by_another_checkout_of_the_code_resumes(tmp_path):
+    """A checkpoint names shipped data by the path of the checkout that wrote it; the same
+    data in another checkout (a worktree, an installed copy) is the same setting."""
+    settings = {"spec": {"task": "M+B"}, "config": {},
+                "train_data": "/elsewhere/acgym/data/datasets/acil/maze2d-expert-v0/data",
+                "n_train_transitions": 10}
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / LEARNER_STATE).write_bytes(b"learner")
+    (run / CALLBACK_STATE).write_text(json.dumps(
+        {"format": execute.CHECKPOINT_FORMAT, "settings": settings, "num_timesteps": 5}))
+    here = {**settings, "train_data": "acgym:acil/maze2d-expert-v0/data"}
+    assert execute._read_checkpoint(run, here)["num_timesteps"] == 5
+    other = {**settings, "train_data": "acgym:acil/hopper-expert-v0/data"}
+    with pytest.raises(ResumeError, match="train_data: stored"):
+        execute._read_checkpoint(run, other)

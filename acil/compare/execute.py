@@ -159,15 +159,46 @@ def _concat_csv(first: Path, second: Path, dest: Path) -> None:
     os.replace(tmp, dest)
 
 
-def _fingerprint(spec: RunSpec, config: CompareConfig, train: Any) -> dict[str, Any]:
-    """What a run computes depends on: the spec, the settings, the training data."""
-    source = str(getattr(train, "path", None) or getattr(train, "dataset_id", ""))
+_SHIPPED_DATA = "/acgym/data/datasets/"
+
+
+def data_source_name(source: str) -> str:
+    """Name of a run's training data that does not depend on where the code is checked out.
+
+    A dataset shipped with acgym is named ``acgym:<dataset id>/...`` (the same data in every
+    checkout, worktree or installed copy); any other existing path by its real path; anything
+    else (a Minari dataset id) as given.
+    """
     if os.path.exists(source):
         source = os.path.realpath(source)
+    posix = source.replace(os.sep, "/")
+    if _SHIPPED_DATA in posix:
+        return "acgym:" + posix.rsplit(_SHIPPED_DATA, 1)[1]
+    return source
+
+
+def _train_data_name(train: Any) -> str:
+    return data_source_name(str(getattr(train, "path", None) or getattr(train, "dataset_id", "")))
+
+
+def _fingerprint(spec: RunSpec, config: CompareConfig, train: Any) -> dict[str, Any]:
+    """What a run computes depends on: the spec, the settings, the training data."""
     settings = {"spec": asdict(spec),
                 "config": {k: v for k, v in asdict(config).items() if k not in _NOT_SETTINGS},
-                "train_data": source, "n_train_transitions": int(train.total_steps)}
+                "train_data": _train_data_name(train),
+                "n_train_transitions": int(train.total_steps)}
     return json.loads(json.dumps(settings, default=str))
+
+
+def _stored_settings(state: dict[str, Any]) -> Any:
+    """The settings of a checkpoint, its training data named as :func:`data_source_name` does
+    (checkpoints may name shipped data by the absolute path of the checkout that wrote them)."""
+    settings = state.get("settings")
+    if isinstance(settings, dict) and isinstance(settings.get("train_data"), str):
+        stored = settings["train_data"].replace(os.sep, "/")
+        if _SHIPPED_DATA in stored:
+            settings = {**settings, "train_data": "acgym:" + stored.rsplit(_SHIPPED_DATA, 1)[1]}
+    return settings
 
 
 def _first_difference(stored: Any, current: Any, prefix: str = "") -> str | None:
@@ -202,7 +233,7 @@ def _read_checkpoint(run_dir: Path, fingerprint: dict[str, Any]) -> dict[str, An
     if state.get("format") != CHECKPOINT_FORMAT:
         raise ResumeError(f"{path} is a checkpoint of format {state.get('format')!r}, not "
                           f"{CHECKPOINT_FORMAT!r}; {fix}")
-    diff = _first_difference(state.get("settings"), fingerprint)
+    diff = _first_difference(_stored_settings(state), fingerprint)
     if diff is not None:
         raise ResumeError(f"{run_dir} holds the checkpoint of a run with other settings "
                           f"({diff}); {fix}")
@@ -444,7 +475,7 @@ def execute_run(spec: RunSpec, config: CompareConfig,
             "config": {k: v for k, v in asdict(config).items()
                        if k not in ("tasks", "methods", "data", "seeds", "workers", "backend",
                                     "ray_address")},
-            "train_data": str(getattr(train, "path", None) or getattr(train, "dataset_id", "")),
+            "train_data": _train_data_name(train),
             "n_train_transitions": int(train.total_steps),
             "env_steps": out["env_steps"],
             "best_step": tracker.best_step,
