@@ -19,6 +19,7 @@ Example:
 from __future__ import annotations
 
 import os
+import time
 from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
@@ -53,6 +54,9 @@ class EvalCallback(BaseCallback):
     Attributes:
         tracker: the :class:`~baselines.protocol.EvalTracker` (``best``, ``best_step``,
             ``history``, ``normalizer``, ``last``), built at the first ``learn``.
+        eval_seconds: wall-clock seconds spent in the evaluations so far (saving the best
+            checkpoint included), kept across a resume; None when resumed from a state that did
+            not record it.
     """
 
     def __init__(self, eval_env: Any = None, *, n_eval_episodes: int = DEFAULT_EVAL_EPISODES,
@@ -80,6 +84,7 @@ class EvalCallback(BaseCallback):
         self._owns_env = False
         self._last_eval: int | None = None
         self._loaded: dict[str, Any] | None = None
+        self.eval_seconds: float | None = 0.0
 
     def _init_callback(self) -> None:
         if self.tracker is None:
@@ -98,19 +103,21 @@ class EvalCallback(BaseCallback):
 
     def state_dict(self) -> dict[str, Any]:
         """What a resumed run needs to go on evaluating as this one would, as plain JSON
-        values: the tracker's ``best`` summary, ``best_step`` and ``history``, and the timestep
-        of the last evaluation (``last_eval``). The files it wrote (``evals.csv``,
-        ``best_model.zip``) are not part of it."""
+        values: the tracker's ``best`` summary, ``best_step`` and ``history``, the timestep
+        of the last evaluation (``last_eval``) and :attr:`eval_seconds`. The files it wrote
+        (``evals.csv``, ``best_model.zip``) are not part of it."""
         tracker = self.tracker
         return {"best": None if tracker is None or tracker.best is None else dict(tracker.best),
                 "best_step": None if tracker is None else tracker.best_step,
                 "history": [] if tracker is None else [dict(s) for s in tracker.history],
-                "last_eval": self._last_eval}
+                "last_eval": self._last_eval, "eval_seconds": self.eval_seconds}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Continue from ``state`` (from :meth:`state_dict`); the tracker takes it when it is
         built, at the next ``learn``."""
         self._last_eval = None if state["last_eval"] is None else int(state["last_eval"])
+        seconds = state.get("eval_seconds")
+        self.eval_seconds = None if seconds is None else float(seconds)
         self._loaded = {"best": state["best"], "best_step": state["best_step"],
                         "history": list(state["history"])}
         if self.tracker is not None:
@@ -130,11 +137,14 @@ class EvalCallback(BaseCallback):
 
     def evaluate(self) -> dict[str, float]:
         """Evaluate the learner now (keeping the best checkpoint); returns the summary."""
+        started = time.perf_counter()
         self.num_timesteps = self.model.num_timesteps
         self.tracker.task = self._eval_env()
         self.tracker.logger = self.model.logger
         summary, is_best = self.tracker.evaluate(self.model, self.num_timesteps // self.step_unit)
         self._last_eval = self.num_timesteps
+        if self.eval_seconds is not None:
+            self.eval_seconds += time.perf_counter() - started
         self.model.logger.dump(self.num_timesteps)
         if self.verbose >= 1:
             print(f"eval at {self.num_timesteps}: score {summary['score']:.3f}"

@@ -24,6 +24,7 @@ import numpy as np
 
 from acgym.dtw import MinMaxNormalizer, d_dtw_rollouts, metric_normalizer
 from acgym.errors import ACILError
+from baselines.inference import deterministic_actor
 
 #: Seed offset used by the learners' periodic evaluation, so that evaluation episodes are
 #: disjoint from the training env's seeds (training envs are seeded with ``seed``).
@@ -124,6 +125,9 @@ def evaluate_policy(
             (a policy or an algorithm); ``obs`` is one ``(obs_dim,)`` observation. If
             ``predict`` takes ``state`` and ``episode_start`` (SB3's signature), they are passed
             as SB3's own evaluation loop does (stateful experts reset on episode starts).
+            With ``deterministic=True``, an SB3 policy that
+            :func:`baselines.inference.deterministic_actor` covers is run through it (the same
+            actions, bit for bit, at a fraction of ``predict``'s cost).
         task: a task id or label (``"ACIL/Maze2d-MB-v0"``, ``"M+B"``), or a built env (used as
             it is, not closed).
         n_episodes: episodes; episode ``k`` is reset with ``seed + k``.
@@ -156,6 +160,8 @@ def evaluate_policy(
             p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
     except (TypeError, ValueError):
         recurrent = False
+    # SB3 policies: the same actions as predict's, without its per-call overhead
+    actor = deterministic_actor(policy) if deterministic else None
     own_env = not isinstance(task, gym.Env)
     env = make_eval_env(task)
     returns, lengths, succ, rollouts = [], [], [], []
@@ -169,7 +175,9 @@ def evaluate_policy(
             has_success = has_success and "success" in info
             state, start = None, True
             while True:
-                if recurrent:
+                if actor is not None:
+                    action = actor(obs)
+                elif recurrent:
                     action, state = policy.predict(obs, state=state,
                                                    episode_start=np.array([start]),
                                                    deterministic=deterministic)

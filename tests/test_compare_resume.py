@@ -121,6 +121,9 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(method, experts,
     assert set(got) == set(want)
     assert (run / "evals.csv").read_text() == (ref / "evals.csv").read_text()
     assert got["wall_time_s"] >= state["elapsed_s"]
+    spent = got["eval_time_s"]
+    assert spent["validation"] >= state["callback"]["eval_seconds"] > 0 and spent["test"] > 0
+    assert spent["validation"] + spent["test"] < got["wall_time_s"]
     left = {p.name for p in run.iterdir()}
     assert not left & {LEARNER_STATE, CALLBACK_STATE, BEST_COPY}
     assert not [name for name in left if name.startswith(".")], left
@@ -176,3 +179,13 @@ def test_a_checkpoint_written_by_another_checkout_of_the_code_resumes(tmp_path):
     other = {**settings, "train_data": "acgym:acil/hopper-expert-v0/data"}
     with pytest.raises(ResumeError, match="train_data: stored"):
         execute._read_checkpoint(run, other)
+
+
+def test_a_callback_state_without_evaluation_time_resumes_with_it_unknown():
+    from baselines.callbacks import EvalCallback
+
+    callback = EvalCallback(n_eval_episodes=1)
+    callback.load_state_dict({"best": None, "best_step": None, "history": [], "last_eval": 5})
+    assert callback.eval_seconds is None
+    callback.load_state_dict({**callback.state_dict(), "eval_seconds": 2.5})
+    assert callback.eval_seconds == 2.5

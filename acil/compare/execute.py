@@ -22,7 +22,9 @@ back to the checkpoint's rows, puts the checkpoint's ``best_model.zip`` back, ke
 ``progress.csv`` written before it, and learns the rest: ``learn(budget - done)``. On CPU the
 ``result.json`` is the one an uninterrupted run writes; its ``wall_time_s`` adds up the wall
 clock of every attempt (an interrupted attempt up to its last checkpoint: what it did after
-that is done, and counted, again). The checkpoint files are deleted once ``result.json`` is
+that is done, and counted, again), and ``eval_time_s`` the part of it spent evaluating
+(``validation``: the periodic evaluations, counted the same way; ``test``: the final one on the
+test starts). The checkpoint files are deleted once ``result.json`` is
 written; a checkpoint made with other settings is refused (:class:`ResumeError`).
 
 How the learner is saved follows when it calls back (its
@@ -422,6 +424,7 @@ def _train(spec: RunSpec, config: CompareConfig, train, experts, run_dir: Path,
                     run_dir / "progress.csv")
         (run_dir / _EARLIER_PROGRESS).unlink()
     return {"env_steps": int(learner.env_steps), "tracker": callback.tracker,
+            "eval_seconds": callback.eval_seconds,
             "load": lambda p: entry.cls.load_policy(p, device="cpu")}
 
 
@@ -467,9 +470,11 @@ def execute_run(spec: RunSpec, config: CompareConfig,
         policy = out["load"](str(run_dir / "best_model.zip"))
         final_seed = (FINAL_SEED_OFFSET + 1000 * spec.seed if config.test_seed is None
                       else int(config.test_seed))
+        final_started = time.time()
         final = evaluate_policy(policy, spec.task, n_episodes=config.final_episodes,
                                 seed=final_seed,
                                 expert_trajectories=experts, normalizer=tracker.normalizer)
+        final_seconds = time.time() - final_started
         payload = {
             "spec": asdict(spec),
             "config": {k: v for k, v in asdict(config).items()
@@ -488,6 +493,7 @@ def execute_run(spec: RunSpec, config: CompareConfig,
                                   "lengths": final.lengths.tolist()},
             "final_seed": final_seed,
             "wall_time_s": before + time.time() - t0,
+            "eval_time_s": {"validation": out["eval_seconds"], "test": final_seconds},
             **(extra or {}),
         }
         _write_json_atomic(result_path, payload)
