@@ -40,7 +40,7 @@ def _line_expert(T=30, speed=0.1):
 
 def test_erc_mixes_exactly():
     box = Box(2, 0.5)
-    cfg = PlannerConfig(horizon=4, population=4, erc_beta=0.25, erc_horizon=2)
+    cfg = PlannerConfig(horizon=4, population=4, elites=2, erc_beta=0.25, erc_horizon=2)
     objective = AlignmentObjective(IntegratorModel(), box, cfg)
     objective.samples_are_feasible = True
     expert = torch.tensor([[0.9, -0.2], [0.1, 0.1], [0.3, 0.3]])
@@ -260,7 +260,7 @@ def test_termination_penalty_counts_states_from_the_first_predicted_termination(
     def below_zero(obs):  # "terminates" once the first coordinate is negative
         return obs[..., 0] < 0
 
-    cfg = PlannerConfig(horizon=4, population=2, erc_beta=0.0, termination_penalty=3.0)
+    cfg = PlannerConfig(horizon=4, population=2, elites=1, erc_beta=0.0, termination_penalty=3.0)
     objective = AlignmentObjective(IntegratorModel(), Box(2, 1.0), cfg,
                                    termination_fn=below_zero)
     objective.samples_are_feasible = True
@@ -272,7 +272,7 @@ def test_termination_penalty_counts_states_from_the_first_predicted_termination(
     torch.testing.assert_close(objective.termination_costs(states), torch.tensor([0.0, 9.0]))
     costs_with, _ = objective(samples, redraw=None)
     plain = AlignmentObjective(IntegratorModel(), Box(2, 1.0),
-                               PlannerConfig(horizon=4, population=2, erc_beta=0.0))
+                               PlannerConfig(horizon=4, population=2, elites=1, erc_beta=0.0))
     plain.samples_are_feasible = True
     plain.reset_step(torch.zeros(2), torch.zeros(3, 2), None)
     costs_without, _ = plain(samples, redraw=None)
@@ -280,7 +280,8 @@ def test_termination_penalty_counts_states_from_the_first_predicted_termination(
                                check_dtype=False)
     with pytest.raises(ACILError, match="termination_penalty"):
         AlignmentObjective(IntegratorModel(), Box(2, 1.0),
-                           PlannerConfig(horizon=4, population=2, termination_penalty=-1.0))
+                           PlannerConfig(horizon=4, population=2, elites=1,
+                                         termination_penalty=-1.0))
 
 
 def test_task_planner_defaults_sit_between_the_profile_and_the_overrides():

@@ -69,7 +69,8 @@ def test_the_planner_adds_the_weighted_risk_of_every_predicted_state():
     samples[1, :, 0] = 0.1     # s_1..s_4 = 0.1, 0.2, 0.3, 0.4: three risky states
 
     def costs(weight):
-        cfg = PlannerConfig(horizon=4, population=2, erc_beta=0.0, fall_risk_weight=weight)
+        cfg = PlannerConfig(horizon=4, population=2, elites=1, erc_beta=0.0,
+                            fall_risk_weight=weight)
         objective = AlignmentObjective(_Integrator(), Box(2, 1.0), cfg, fall_risk=risk)
         objective.samples_are_feasible = True
         objective.reset_step(torch.zeros(2), torch.zeros(5, 2), None)
@@ -79,7 +80,7 @@ def test_the_planner_adds_the_weighted_risk_of_every_predicted_state():
                                check_dtype=False)
     with pytest.raises(ACILError, match="fall_risk_weight"):
         AlignmentObjective(_Integrator(), Box(2, 1.0),
-                           PlannerConfig(horizon=4, population=2, fall_risk_weight=-1.0))
+                           PlannerConfig(horizon=4, population=2, elites=1, fall_risk_weight=-1.0))
 
 
 def test_dtwil_fits_the_risk_only_when_asked_and_once_something_has_fallen():

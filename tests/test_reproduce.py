@@ -4,6 +4,7 @@ another protocol, the report, and the command line's one-line errors."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -166,6 +167,8 @@ def test_the_report_renders_the_tables(grid, tmp_path):
                     "The surrogate demonstrations", "Wall clock"):
         assert heading in md
     assert "| **DTWIL+BC** |" in md and "0.77 ± 0.04" in md  # the paper's number beside
+    cost = md.split("## Cost per cell", 1)[1].split("\n## ", 1)[0]
+    assert re.search(r"\| BC \| original \| \d+\.\d \(\d+ %\) \|", cost)  # share recorded
     rows = (tmp_path / "docs/tiny.csv").read_text().splitlines()
     assert rows[0].startswith("task,method,data,seed,score,d_dtw,env_steps,wall_s")
     assert len(rows) == 1 + 5

@@ -191,6 +191,7 @@ def render(protocol: Protocol, out: str | os.PathLike, figures: dict[str, str] |
                 n += 1
         lines.append(f"| {t} | {parts['dtwil']:.0f} | {parts['bc']:.1f} | "
                      f"{parts['learners']:.0f} | {n} |")
+    lines += _cost_per_cell(protocol, stored, tasks)
     if figures:
         lines += ["", "## Learning curves (validation score against env steps)", ""]
         lines += [f"![{t}]({path})" for t, path in figures.items()]
@@ -200,6 +201,43 @@ def render(protocol: Protocol, out: str | os.PathLike, figures: dict[str, str] |
         if len(missing) > 40:
             lines.append(f"- ... and {len(missing) - 40} more")
     return "\n".join(lines) + "\n"
+
+
+def _evaluation_share(run: dict[str, Any]) -> float | None:
+    """The fraction of a cell's wall clock spent evaluating (validation and test), or None
+    where the cell did not record it."""
+    spent = run.get("eval_time_s") or {}
+    if spent.get("validation") is None or spent.get("test") is None \
+            or not run.get("wall_time_s"):
+        return None
+    return (spent["validation"] + spent["test"]) / run["wall_time_s"]
+
+
+def _cost_per_cell(protocol: Protocol, stored: dict, tasks: list[str]) -> list[str]:
+    """Markdown lines: mean minutes of one core per learner cell, by method and data, with the
+    share spent evaluating where the cells recorded it."""
+    from baselines.registry import LEARNERS
+
+    lines = ["", "## Cost per cell (minutes of one core, mean over the finished seeds; "
+             "share spent evaluating where recorded)", "",
+             "| method | data | " + " | ".join(tasks) + " |",
+             "|---|---|" + "---|" * len(tasks)]
+    for m in protocol.methods:
+        name = "BC" if m == "bc" else LEARNERS[m].display
+        for data in protocol.data:
+            row = []
+            for t in tasks:
+                runs = [r for c, r in stored.items() if c.kind != "dtwil" and c.task == t
+                        and c.method == m and c.data == data]
+                if not runs:
+                    row.append("-")
+                    continue
+                minutes = np.mean([r.get("wall_time_s", 0.0) for r in runs]) / 60
+                shares = [x for x in map(_evaluation_share, runs) if x is not None]
+                row.append(f"{minutes:.1f}" + (f" ({100 * np.mean(shares):.0f} %)"
+                                               if shares else ""))
+            lines.append(f"| {name} | {data} | " + " | ".join(row) + " |")
+    return lines
 
 
 def write_report(protocol: Protocol, out: str | os.PathLike,

@@ -135,24 +135,18 @@ class AlignmentObjective:
     def __init__(self, model: ProbabilisticEnsemble, constraint: Constraint,
                  config: PlannerConfig, generator: torch.Generator | None = None,
                  normalizer=None, termination_fn=None, fall_risk=None):
+        from surrogate.config import validate_planner
+
+        validate_planner(config)
         if config.population % model.ensemble_size:
             raise ACILError(f"population ({config.population}) must be a multiple of the "
                             f"ensemble size ({model.ensemble_size}) for TS-inf propagation")
         self.model, self.constraint, self.config = model, constraint, config
         self.generator = generator
-        if config.model_dtype not in ("float32", "bfloat16"):
-            raise ACILError(f"model_dtype must be 'float32' or 'bfloat16', got "
-                            f"{config.model_dtype!r}")
         predictor = getattr(model, "predictor", None)
         self._step = predictor(getattr(torch, config.model_dtype)) if predictor else model.step
         self._normalizer = normalizer
-        if config.terminal_weight < 0:
-            raise ACILError(f"terminal_weight must be >= 0, got {config.terminal_weight}")
-        if config.termination_penalty < 0:
-            raise ACILError(f"termination_penalty must be >= 0, got {config.termination_penalty}")
         self._termination_fn = termination_fn if config.termination_penalty > 0 else None
-        if config.fall_risk_weight < 0:
-            raise ACILError(f"fall_risk_weight must be >= 0, got {config.fall_risk_weight}")
         self.fall_risk = fall_risk if config.fall_risk_weight > 0 else None
         #: True when the CEM bounds already are the feasible set (box constraints): the samples
         #: need no rejection step
@@ -320,9 +314,6 @@ class AlignmentController:
             """``(..., obs_dim)`` -> ``(..., len(state_indices))`` min-max normalised."""
             return (x.index_select(-1, idx) - low) * scale
 
-        if config.action_choice not in ("best", "mean"):
-            raise ACILError(f"action_choice must be 'best' or 'mean', got "
-                            f"{config.action_choice!r}")
         self.objective = AlignmentObjective(model, constraint, config, self.generator,
                                             normalizer, termination_fn, fall_risk)
         lower, upper = -1.0, 1.0
@@ -335,8 +326,6 @@ class AlignmentController:
                                 config.alpha, lower, upper, device=dev, generator=self.generator,
                                 noise_beta=config.noise_beta, keep_elites=config.keep_elites,
                                 cap_std=config.cap_std)
-        if config.warm_start not in ("zeros", "expert"):
-            raise ACILError(f"warm_start must be 'zeros' or 'expert', got {config.warm_start!r}")
         self._elites: torch.Tensor | None = None
         self.t_pg = 0
         self._mean = self._initial_actions(0, config.horizon)
