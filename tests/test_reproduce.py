@@ -124,6 +124,21 @@ def test_every_start_of_a_cell_is_recorded_with_its_code(tmp_path, monkeypatch):
     record = cells.provenance(p, Cell("dtwil", "M+B", 0), {}, [], folder=tmp_path)
     assert record["code_versions"] == both
     assert "code_versions" not in cells.provenance(p, Cell("dtwil", "M+B", 0), {}, [])
+    again = cells.record_code_version(tmp_path, resumed=False)  # from scratch: only this start
+    assert len(again) == 1 and again[0]["commit"] == "f" * 40
+
+
+def test_a_start_resumes_only_where_the_cell_has_a_checkpoint(tmp_path):
+    from acil.compare.execute import CALLBACK_STATE
+
+    dtwil, learner = Cell("dtwil", "M+B", 0), Cell("learner", "M+B", 0, "gail", "original")
+    assert not run_module._has_checkpoint(dtwil, tmp_path)
+    assert not run_module._has_checkpoint(learner, tmp_path)
+    (tmp_path / "dtwil").mkdir()
+    (tmp_path / "dtwil" / "state.json").write_text("{}")
+    (tmp_path / CALLBACK_STATE).write_text("{}")
+    assert run_module._has_checkpoint(dtwil, tmp_path)
+    assert run_module._has_checkpoint(learner, tmp_path)
 
 
 def test_a_finished_grid_is_skipped(grid, monkeypatch):

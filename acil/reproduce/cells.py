@@ -251,12 +251,15 @@ def data_record(source: str | os.PathLike, out: str | os.PathLike) -> dict[str, 
 CODE_VERSIONS_FILE = "code_versions.json"
 
 
-def record_code_version(folder: str | os.PathLike) -> list[dict[str, Any]]:
-    """Append this start of a cell to ``folder/code_versions.json`` (atomically): the commit and
-    whether the tree was dirty, and the UTC time. A cell resumed on other code then shows every
-    commit it ran under, not only the last. Returns the whole list."""
+def record_code_version(folder: str | os.PathLike, resumed: bool = True
+                        ) -> list[dict[str, Any]]:
+    """Record this start of a cell in ``folder/code_versions.json`` (atomically): the commit,
+    whether the tree was dirty, and the UTC time. A start that resumes a checkpoint is appended,
+    so a cell resumed on other code shows every commit it ran under, not only the last; a start
+    from scratch (``resumed=False``) replaces the list, since nothing earlier reaches the result.
+    Returns the whole list."""
     path = Path(folder) / CODE_VERSIONS_FILE
-    starts = json.loads(path.read_text()) if path.exists() else []
+    starts = json.loads(path.read_text()) if resumed and path.exists() else []
     starts.append({**git_commit(), "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(starts, indent=1))

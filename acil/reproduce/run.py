@@ -160,6 +160,16 @@ def run_learner_cell(protocol: Protocol, cell: Cell, out: Path) -> dict:
     return payload
 
 
+def _has_checkpoint(cell: Cell, folder: Path) -> bool:
+    """Whether the cell's next start resumes a checkpoint (DTWIL's ``dtwil/state.json``, a
+    learner run's ``callback_state.json``) rather than starting over."""
+    from acil.compare.execute import CALLBACK_STATE
+
+    if cell.kind == "dtwil":
+        return (folder / "dtwil" / "state.json").exists()
+    return (folder / CALLBACK_STATE).exists()
+
+
 def execute_cell(protocol_path: str, cell: Cell, out: str, progress: bool = False) -> dict:
     """Run one cell in this process (the unit the pool and Ray run); returns a status dict
     ``{"cell", "status": "done" | "failed", "error", "wall_s"}``. Uses one torch thread."""
@@ -172,7 +182,7 @@ def execute_cell(protocol_path: str, cell: Cell, out: str, progress: bool = Fals
     folder.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     try:
-        record_code_version(folder)
+        record_code_version(folder, resumed=_has_checkpoint(cell, folder))
         if cell.kind == "dtwil":
             run_dtwil_cell(protocol, cell, out_path, progress=progress)
         else:
