@@ -111,3 +111,49 @@ def test_action_space_and_constraint_attribute():
     assert env.action_space == EchoEnv().action_space
     assert np.isfinite(env.action_space.low).all()
     assert isinstance(env.get_wrapper_attr("constraint"), Box)
+
+
+def _task_constraints():
+    from acgym.constraints import Constraint, Polyhedral
+    from acgym.tasks import TASKS
+
+    found = {spec.label: spec.make_constraint() for spec in TASKS.values()}
+    found["user disc"] = Constraint.from_projection(
+        lambda obs, a: a / np.maximum(1.0, np.linalg.norm(a, axis=-1, keepdims=True) / 0.5),
+        lambda obs, a: np.linalg.norm(a, axis=-1) <= 0.5, act_dim=2)
+    found["polyhedral"] = Polyhedral(2, G=np.array([[1.0, 1.0]]), h=np.array([0.5]))
+    return found
+
+
+@pytest.mark.parametrize("label", list(_task_constraints()))
+def test_the_row_path_applies_the_same_actions_as_the_checked_one(label):
+    """Every task's constraint (and a user's) judged and projected on its unchecked row path
+    gives the checked path's applied action, flag and distance, bit for bit."""
+    c = _task_constraints()[label]
+    obs_dim = max(c.obs_indices, default=0) + 3
+    base = EchoEnv()
+    base.action_space = gym.spaces.Box(-1, 1, (c.act_dim,), np.float32)
+    fast, checked = ActionConstraintWrapper(base, c), ActionConstraintWrapper(base, c)
+    checked._rows = False
+    assert fast._rows is (label != "polyhedral")
+    rng = np.random.default_rng(0)
+    projected = 0
+    for _ in range(300):
+        obs = 3.0 * rng.normal(size=obs_dim)
+        fast._last_obs = checked._last_obs = obs
+        action = rng.uniform(-1.2, 1.2, size=c.act_dim) * rng.choice([0.05, 0.3, 1.0])
+        got, want = fast.feasible_action(action), checked.feasible_action(action)
+        assert np.array_equal(got[0], want[0]) and got[1:] == want[1:], (label, obs, action)
+        projected += int(want[1])
+    assert 0 < projected < 300, label
+
+
+def test_an_observation_the_constraint_would_refuse_still_raises():
+    env = ActionConstraintWrapper(EchoEnv(), Orthoplex(2, (1, 2), 1.0))
+    env.reset(seed=0)
+    env._last_obs = np.array([0.0, np.nan, 1.0])
+    with pytest.raises(InvalidActionError, match="non-finite observation"):
+        env.feasible_action(np.array([0.9, 0.9]))
+    env._last_obs = np.array([0.0, 1.0])
+    with pytest.raises(InvalidActionError, match="reads observation index 2"):
+        env.feasible_action(np.array([0.9, 0.9]))

@@ -70,10 +70,7 @@ class Constraint(ABC):
             ``(...,)`` non-negative array; 0 exactly when the action is feasible.
         """
         obs, actions, lead = self._prepare(obs, actions, validate)
-        box_excess = B.maximum(B.amax(abs(actions), axis=-1) - 1.0, 0.0)
-        own = B.maximum(self._excess(obs, actions), 0.0)
-        out = B.where(own > box_excess, own, box_excess)
-        return out.reshape(lead)
+        return self.violation_rows(obs, actions).reshape(lead)
 
     def project(self, obs, actions, method: str = "fast", validate: bool = True):
         """Euclidean projection of each action onto ``C(s)``.
@@ -121,6 +118,13 @@ class Constraint(ABC):
         call :meth:`is_feasible`."""
         inside = B.amax(abs(actions), axis=-1) <= 1.0
         return inside & (self._excess(params, actions) <= 0.0)
+
+    def violation_rows(self, params, actions):
+        """:meth:`violation` on flat rows, without the input handling: ``params`` from
+        :meth:`gather`, ``actions (N, act_dim)``; returns ``(N,)``."""
+        box_excess = B.maximum(B.amax(abs(actions), axis=-1) - 1.0, 0.0)
+        own = B.maximum(self._excess(params, actions), 0.0)
+        return B.where(own > box_excess, own, box_excess)
 
     def project_rows(self, params, actions):
         """:meth:`project` (``method="fast"``, unvalidated) on flat rows: ``params`` from

@@ -63,6 +63,11 @@ class ActionConstraintWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                              f"got {mode!r}")
         self.constraint = constraint
         self.mode = mode
+        # the constraint's unchecked row path gives the same bits where its checked methods
+        # only add input handling (not PolyhedralConstraint, whose project names empty sets)
+        self._rows = (type(constraint).violation is Constraint.violation
+                      and type(constraint).project is Constraint.project)
+        self._obs_needed = max(constraint.obs_indices) + 1 if constraint.needs_obs else 0
         self._obs_fn = obs_fn or (lambda obs: obs)
         self._last_obs: np.ndarray | None = None
         self._episode_projections = 0
@@ -102,6 +107,13 @@ class ActionConstraintWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if self._last_obs is None:
             raise gym.error.ResetNeeded("ActionConstraintWrapper: call reset() before step()")
         raw = as_action(action, self.constraint.act_dim, "ActionConstraintWrapper")
+        params = self._row_params()
+        if params is not False and self.mode == "project":
+            row = raw[None]
+            if self.constraint.violation_rows(params, row)[0] <= FEASIBILITY_TOL:
+                return raw, False, 0.0
+            applied = self.constraint.project_rows(params, row)[0]
+            return applied, True, float(np.linalg.norm(applied - raw))
         obs = self._last_obs if self.constraint.needs_obs else None
         if self.constraint.violation(obs, raw) <= FEASIBILITY_TOL:
             return raw, False, 0.0
@@ -117,6 +129,20 @@ class ActionConstraintWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             )
         applied = self.constraint.project(obs, raw)
         return applied, True, float(np.linalg.norm(applied - raw))
+
+    def _row_params(self):
+        """The constraint's row parameters at the current observation (None when it reads
+        none), or False where the checked methods must run: a constraint without the row
+        path, or an observation they would refuse (too short, not finite)."""
+        if not self._rows:
+            return False
+        if not self._obs_needed:
+            return None
+        obs = self._last_obs
+        if obs.ndim != 1 or obs.shape[0] < self._obs_needed:
+            return False
+        params = self.constraint.gather(obs[None])
+        return params if np.isfinite(params).all() else False
 
     def step(self, action):
         applied, projected, distance = self.feasible_action(action)
