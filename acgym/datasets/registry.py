@@ -32,7 +32,8 @@ KNOWN_DATASETS: dict[str, str] = {
         "HalfCheetah-v5: demos of the SAC expert; made by `acil experts collect halfcheetah`"
     ),
     "acil/wipe-expert-v0": (
-        "robosuite Wipe (Panda, OSC pose): ten 500-step demos; made by `acil experts collect wipe`"
+        "robosuite Wipe (Panda, OSC pose): ten demos of 87-500 steps (an episode ends when the "
+        "table is clean); made by `acil experts collect wipe`"
     ),
 }
 
