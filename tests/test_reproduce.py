@@ -71,7 +71,9 @@ def test_table1_plan_is_breadth_first_and_filters():
 def test_estimates_come_from_the_records_or_finished_cells():
     p = load_protocol("table1")
     assert estimate_minutes(p, Cell("dtwil", "M+B", 0), {}) == 90
-    assert estimate_minutes(p, Cell("dtwil", "W+B", 0), {}) is None  # never measured
+    assert estimate_minutes(p, Cell("dtwil", "W+B", 0), {}) == 380  # extrapolated, on record
+    wipe = Cell("learner", "W+B", 0, "gail", "original")
+    assert estimate_minutes(p, wipe, {}) is None  # never measured
     cell = Cell("learner", "H+B", 0, "gail", "original")
     costs = tomllib.loads((Path(__file__).parents[1] / "acil/costs.toml").read_text())
     recorded = costs["learners"]["gail"]

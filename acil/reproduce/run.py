@@ -206,7 +206,8 @@ def estimate_minutes(protocol: Protocol, cell: Cell, finished: dict[Cell, dict])
     """Expected wall clock of ``cell`` (minutes): the median of finished cells of the same
     task, method and data in this output folder, else of the same method on the same env
     family, else the recorded cost (``acil/costs.toml``) scaled to the protocol's
-    budget; None when nothing is known (Wipe before its first cell)."""
+    budget; None when nothing is known (a Wipe learner before its first cell: the learners'
+    records are of the MuJoCo and Maze2d tasks)."""
     def same(other: Cell, family_only: bool) -> bool:
         if other.kind != cell.kind or other.method != cell.method or other.data != cell.data:
             return False
@@ -220,11 +221,11 @@ def estimate_minutes(protocol: Protocol, cell: Cell, finished: dict[Cell, dict])
         if walls:
             return statistics.median(walls) / 60
     costs = _recorded_costs()
-    if protocol.family(cell.task) == "wipe":
-        return None
     if cell.kind == "dtwil":
         minutes = costs.get("dtwil", {}).get(cell.task)
         return None if minutes is None else minutes * protocol.env_steps / 50_000
+    if protocol.family(cell.task) == "wipe":
+        return None
     minutes = costs.get("learners", {}).get(cell.method)
     if minutes is None:
         return None
