@@ -51,12 +51,18 @@ class ModelConfig:
     patience: int = 5
     batch_size: int = 256
     lr: float = 1e-3
+    max_fit_batches: int | None = None
+    """Most gradient steps per retraining (None: up to ``epochs`` whole passes). The model goes
+    on from the previous fit either way; a cap keeps each refit's cost flat while the history
+    grows, where whole passes make it grow with every episode."""
 
     def __post_init__(self) -> None:
         for name in ("ensemble_size", "hidden", "n_layers", "epochs", "patience",
                      "batch_size"):
             _check_int(f"model.{name}", getattr(self, name), 1)
         _check_number("model.lr", self.lr, low=0.0, low_open=True)
+        if self.max_fit_batches is not None:
+            _check_int("model.max_fit_batches", self.max_fit_batches, 1)
 
 
 @dataclass

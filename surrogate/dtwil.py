@@ -371,7 +371,8 @@ class DTWIL:
                                np.concatenate([t.acts for t in data]),
                                np.concatenate([t.obs[1:] for t in data]),
                                epochs=config.model.epochs, batch_size=config.model.batch_size,
-                               lr=config.model.lr, patience=config.model.patience, seed=seed)
+                               lr=config.model.lr, patience=config.model.patience, seed=seed,
+                               max_batches=config.model.max_fit_batches)
         t_fit = time.time() - t0
         with TIMER.phase("fit/fall_risk"):
             fall_risk = fit_fall_risk(config, data, model.device, seed=seed)

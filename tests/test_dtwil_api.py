@@ -113,6 +113,7 @@ def test_env_presets_generic_and_registered():
     ({"planner": {"objective": "l1"}}, "planner.objective must be one of dtw, l2"),
     ({"model": {"lr": 0.0}}, "model.lr must be a number > 0"),
     ({"model": {"hidden": 2.5}}, "model.hidden must be an integer >= 1"),
+    ({"model": {"max_fit_batches": 0}}, "model.max_fit_batches must be an integer >= 1"),
     ({"planner": {"horizn": 3}}, "unknown planner setting"),
     ({"device": "tpu"}, "device must be"),
     ({"planner": {"population": 101}}, r"planner.population \(101\) must be a multiple of "

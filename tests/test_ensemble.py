@@ -36,6 +36,36 @@ def test_nll_falls_and_mean_matches_a_known_system():
     assert err < 0.02
 
 
+def _counting_steps(monkeypatch) -> list[int]:
+    steps = []
+    real = torch.optim.Adam.step
+    monkeypatch.setattr(torch.optim.Adam, "step",
+                        lambda self, *a, **k: steps.append(1) or real(self, *a, **k))
+    return steps
+
+
+@pytest.mark.parametrize("cap, want_steps, want_epochs", [(5, 5, 1), (30, 30, 3), (None, 40, 4)])
+def test_a_fit_stops_at_its_cap_of_gradient_steps(cap, want_steps, want_epochs, monkeypatch):
+    """1,000 transitions, 900 for training in batches of 90: 10 steps per epoch."""
+    s, a, s2 = _linear_system(n=1000)
+    model = ProbabilisticEnsemble(2, 1, ensemble_size=2, hidden=16, n_layers=2, device="cpu")
+    steps = _counting_steps(monkeypatch)
+    report = model.fit(s, a, s2, epochs=4, batch_size=90, patience=10, seed=0, max_batches=cap)
+    assert len(steps) == want_steps and report.epochs == want_epochs
+    assert np.isfinite(report.val_mse)
+
+
+def test_an_uncapped_fit_is_the_fit_without_the_setting():
+    s, a, s2 = _linear_system(n=500)
+    reports, weights = [], []
+    for kwargs in ({}, {"max_batches": None}):
+        torch.manual_seed(0)
+        model = ProbabilisticEnsemble(2, 1, ensemble_size=2, hidden=16, n_layers=2, device="cpu")
+        reports.append(model.fit(s, a, s2, epochs=3, seed=0, **kwargs))
+        weights.append(torch.cat([p.detach().ravel() for p in model.parameters()]))
+    assert reports[0] == reports[1] and torch.equal(*weights)
+
+
 def test_step_shapes_and_stochasticity():
     model = ProbabilisticEnsemble(4, 2, ensemble_size=5, hidden=16, n_layers=2, device="cpu")
     obs, act = torch.zeros(5, 7, 4), torch.zeros(5, 7, 2)

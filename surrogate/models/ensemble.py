@@ -141,7 +141,7 @@ class ProbabilisticEnsemble(nn.Module):
     def fit(self, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray, epochs: int = 50,
             batch_size: int = 256, lr: float = 1e-3, weight_decay: float = 5e-5,
             val_fraction: float = 0.1, patience: int = 5, seed: int = 0,
-            progress: bool = False) -> EnsembleFitReport:
+            progress: bool = False, max_batches: int | None = None) -> EnsembleFitReport:
         """Fit every member by Gaussian NLL on bootstrapped transitions, with early stopping.
 
         Args:
@@ -150,6 +150,8 @@ class ProbabilisticEnsemble(nn.Module):
             val_fraction: share of transitions held out for early stopping (on mean MSE).
             patience: epochs without held-out improvement before stopping; the best weights
                 are restored.
+            max_batches: stop after this many gradient steps (the epoch they end in is scored
+                on the held-out data as a whole one); None: no cap.
         """
         obs, act, next_obs = (np.asarray(x, dtype=np.float32) for x in (obs, act, next_obs))
         n = len(obs)
@@ -174,6 +176,7 @@ class ProbabilisticEnsemble(nn.Module):
         E = self.ensemble_size
         best, best_state, stale, epoch, train_nll = np.inf, None, 0, 0, np.nan
         val_mse = val_nll = np.nan
+        batches = 0
         iterator = range(epochs)
         if progress:
             from tqdm.auto import tqdm
@@ -193,8 +196,14 @@ class ProbabilisticEnsemble(nn.Module):
                 loss.backward()
                 optimiser.step()
                 losses.append(nll.item())
+                batches += 1
+                if max_batches is not None and batches >= max_batches:
+                    break
             train_nll = float(np.mean(losses))
+            capped = max_batches is not None and batches >= max_batches
             if n_val == 0:
+                if capped:
+                    break
                 continue
             val_mse, val_nll = self._evaluate(x_all[val_idx], y_all[val_idx])
             if val_mse < best - 1e-6:
@@ -204,6 +213,8 @@ class ProbabilisticEnsemble(nn.Module):
                 stale += 1
                 if stale >= patience:
                     break
+            if capped:
+                break
         if best_state is not None:
             self.load_state_dict(best_state)
             val_mse, val_nll = self._evaluate(x_all[val_idx], y_all[val_idx])
