@@ -3,10 +3,10 @@ per-call overhead.
 
 ``BasePolicy.predict`` walks every module to set evaluation mode, checks and copies the
 observation, and (for Gaussian policies) builds a ``torch.distributions.Normal`` only to take its
-mean, on every call. An evaluation calls it once per env step, so on the small networks of the
-benchmark that overhead is most of the policy's time. :func:`deterministic_actor` returns the
-same computation without it: the same modules, called in the same order on the same tensors, so
-its actions are bit for bit those of ``predict(obs, deterministic=True)``
+mean, on every call. An evaluation calls it once per env step, so it pays that overhead on
+every step (``benchmarks/evaluation.py`` measures the difference). :func:`deterministic_actor`
+returns the same computation without it: the same modules, called in the same order on the
+same tensors, so its actions are bit for bit those of ``predict(obs, deterministic=True)``
 (``tests/test_inference.py`` checks it for every kind of policy the learners save).
 
 It covers the policies whose deterministic action is a plain forward pass: PPO/A2C's

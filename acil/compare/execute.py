@@ -197,9 +197,7 @@ def _stored_settings(state: dict[str, Any]) -> Any:
     (checkpoints may name shipped data by the absolute path of the checkout that wrote them)."""
     settings = state.get("settings")
     if isinstance(settings, dict) and isinstance(settings.get("train_data"), str):
-        stored = settings["train_data"].replace(os.sep, "/")
-        if _SHIPPED_DATA in stored:
-            settings = {**settings, "train_data": "acgym:" + stored.rsplit(_SHIPPED_DATA, 1)[1]}
+        settings = {**settings, "train_data": data_source_name(settings["train_data"])}
     return settings
 
 

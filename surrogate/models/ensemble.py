@@ -176,7 +176,7 @@ class ProbabilisticEnsemble(nn.Module):
         E = self.ensemble_size
         best, best_state, stale, epoch, train_nll = np.inf, None, 0, 0, np.nan
         val_mse = val_nll = np.nan
-        batches = 0
+        batches, capped = 0, False
         iterator = range(epochs)
         if progress:
             from tqdm.auto import tqdm
@@ -197,22 +197,19 @@ class ProbabilisticEnsemble(nn.Module):
                 optimiser.step()
                 losses.append(nll.item())
                 batches += 1
-                if max_batches is not None and batches >= max_batches:
-                    break
-            train_nll = float(np.mean(losses))
-            capped = max_batches is not None and batches >= max_batches
-            if n_val == 0:
+                capped = max_batches is not None and batches >= max_batches
                 if capped:
                     break
-                continue
-            val_mse, val_nll = self._evaluate(x_all[val_idx], y_all[val_idx])
-            if val_mse < best - 1e-6:
-                best, stale = val_mse, 0
-                best_state = {k: v.detach().clone() for k, v in self.state_dict().items()}
-            else:
-                stale += 1
-                if stale >= patience:
-                    break
+            train_nll = float(np.mean(losses))
+            if n_val > 0:
+                val_mse, val_nll = self._evaluate(x_all[val_idx], y_all[val_idx])
+                if val_mse < best - 1e-6:
+                    best, stale = val_mse, 0
+                    best_state = {k: v.detach().clone() for k, v in self.state_dict().items()}
+                else:
+                    stale += 1
+                    if stale >= patience:
+                        break
             if capped:
                 break
         if best_state is not None:
