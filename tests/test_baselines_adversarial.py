@@ -49,6 +49,7 @@ def test_reward_wrapper_replaces_rewards_and_records_applied_actions():
     np.testing.assert_array_equal(calls[0][2], obs1)
     assert all(info["original_env_rew"] == 0.0 for info in infos)
     assert wrapped.env_steps == 2 and wrapped.n_buffered == 2
+    assert wrapped.learned_reward_sum == pytest.approx(14.07, abs=1e-5)
     wrapped.step(np.zeros((2, 2), np.float32))
     assert wrapped.n_buffered == 3  # ring buffer capacity
     batch = wrapped.sample(10, np.random.default_rng(0))
@@ -109,6 +110,9 @@ def test_learn_respects_cap_logs_and_keeps_best(demos, tmp_path):
     assert list(np.atleast_1d(evals["step"])) == [256, 512]
     header = (folder / "progress.csv").read_text().splitlines()[0]
     assert "disc/disc_loss" in header and "train/value_loss" in header
+    progress = np.genfromtxt(folder / "progress.csv", delimiter=",", names=True)
+    learned = np.atleast_1d(progress["rolloutlearned_rew_mean"])
+    assert len(learned) == 2 and np.all(learned > 0)  # GAIL's -log(1 - D) is positive
     best = PPO.load(folder / "best_model.zip", device="cpu")
     action, _ = best.predict(demos[0].obs[0], deterministic=True)
     assert action.shape == (2,)

@@ -40,7 +40,7 @@ CASES = {
 }
 #: What an interrupted run must reproduce exactly.
 SAME = ("env_steps", "best_step", "best_eval", "final", "final_per_episode", "final_seed",
-        "n_train_transitions", "extra")
+        "n_train_transitions", "optimizer_steps", "extra")
 
 
 class Killed(BaseException):
@@ -121,6 +121,9 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(method, experts,
     assert set(got) == set(want)
     assert (run / "evals.csv").read_text() == (ref / "evals.csv").read_text()
     assert got["wall_time_s"] >= state["elapsed_s"]
+    assert 0 < state["optimizer_steps"] < got["optimizer_steps"]
+    if method == "bc":  # one Adam step per batch
+        assert got["optimizer_steps"] == CASES["bc"][0]["bc_batches"]
     spent = got["eval_time_s"]
     assert spent["validation"] >= state["callback"]["eval_seconds"] > 0 and spent["test"] > 0
     assert spent["validation"] + spent["test"] < got["wall_time_s"]
@@ -189,3 +192,19 @@ def test_a_callback_state_without_evaluation_time_resumes_with_it_unknown():
     assert callback.eval_seconds is None
     callback.load_state_dict({**callback.state_dict(), "eval_seconds": 2.5})
     assert callback.eval_seconds == 2.5
+
+
+def test_a_checkpoint_that_did_not_count_optimizer_steps_resumes_with_none(experts, tmp_path,
+                                                                          monkeypatch):
+    spec = RunSpec("M+B", "bc", "original", 0)
+    cfg = config(tmp_path, experts, "bc")
+    run = tmp_path / spec.folder
+    with monkeypatch.context() as patch:
+        kill_at_second_checkpoint(patch)
+        with pytest.raises(Killed):
+            execute_run(spec, cfg)
+    state = json.loads((run / CALLBACK_STATE).read_text())
+    del state["optimizer_steps"]  # as a checkpoint written before the count existed
+    (run / CALLBACK_STATE).write_text(json.dumps(state))
+    assert execute_run(spec, cfg)["status"] == "done"
+    assert read(run)["optimizer_steps"] is None

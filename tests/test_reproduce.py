@@ -186,6 +186,9 @@ def test_the_report_renders_the_tables(grid, tmp_path):
     assert "| **DTWIL+BC** |" in md and "0.77 ± 0.04" in md  # the paper's number beside
     cost = md.split("## Cost per cell", 1)[1].split("\n## ", 1)[0]
     assert re.search(r"\| BC \| original \| \d+\.\d \(\d+ %\) \|", cost)  # share recorded
+    rates = md.split("## Training throughput", 1)[1].split("\n## ", 1)[0]
+    assert re.search(r"\| BC \| original \| - / \d+ \|", rates)  # no env steps; batches/s
+    assert re.search(r"\| GAIfO \| original \| \d+ / \d+ \|", rates)
     rows = (tmp_path / "docs/tiny.csv").read_text().splitlines()
     assert rows[0].startswith("task,method,data,seed,score,d_dtw,env_steps,wall_s")
     assert len(rows) == 1 + 5

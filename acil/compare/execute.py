@@ -24,8 +24,11 @@ back to the checkpoint's rows, puts the checkpoint's ``best_model.zip`` back, ke
 clock of every attempt (an interrupted attempt up to its last checkpoint: what it did after
 that is done, and counted, again), and ``eval_time_s`` the part of it spent evaluating
 (``validation``: the periodic evaluations, counted the same way; ``test``: the final one on the
-test starts). The checkpoint files are deleted once ``result.json`` is
-written; a checkpoint made with other settings is refused (:class:`ResumeError`).
+test starts); ``optimizer_steps`` counts the torch optimizer steps of training, every network's
+(:class:`~baselines.throughput.OptimizerStepCounter`, carried in the checkpoint; None for a run
+resumed from a checkpoint that did not count them). The checkpoint files are deleted once
+``result.json`` is written; a checkpoint made with other settings is refused
+(:class:`ResumeError`).
 
 How the learner is saved follows when it calls back (its
 :attr:`~baselines.learner.Learner.callback_unit`). GAIL, GAIfO, AIRL (a round), SAIL and BCO
@@ -439,6 +442,7 @@ def execute_run(spec: RunSpec, config: CompareConfig,
     import torch
 
     from baselines.evaluation import evaluate_policy
+    from baselines.throughput import OptimizerStepCounter
 
     torch.set_num_threads(1)
     run_dir = Path(config.out) / spec.folder
@@ -459,11 +463,19 @@ def execute_run(spec: RunSpec, config: CompareConfig,
         else:
             _restore_files(run_dir, state)
         before = 0.0 if state is None else float(state["elapsed_s"])
+        # None: resumed from a checkpoint that did not count them, so the total is unknown
+        steps_before = 0 if state is None else state.get("optimizer_steps")
+        counter = OptimizerStepCounter(steps_before or 0)
+
+        def optimizer_steps() -> int | None:
+            return None if steps_before is None else counter.count
 
         def record() -> dict[str, Any]:
-            return {"elapsed_s": before + time.time() - t0, "settings": fingerprint}
+            return {"elapsed_s": before + time.time() - t0, "settings": fingerprint,
+                    "optimizer_steps": optimizer_steps()}
 
-        out = _train(spec, config, train, experts, run_dir, state, record)
+        with counter:
+            out = _train(spec, config, train, experts, run_dir, state, record)
         tracker = out["tracker"]
         policy = out["load"](str(run_dir / "best_model.zip"))
         final_seed = (FINAL_SEED_OFFSET + 1000 * spec.seed if config.test_seed is None
@@ -492,6 +504,7 @@ def execute_run(spec: RunSpec, config: CompareConfig,
             "final_seed": final_seed,
             "wall_time_s": before + time.time() - t0,
             "eval_time_s": {"validation": out["eval_seconds"], "test": final_seconds},
+            "optimizer_steps": optimizer_steps(),
             **(extra or {}),
         }
         _write_json_atomic(result_path, payload)

@@ -192,6 +192,7 @@ def render(protocol: Protocol, out: str | os.PathLike, figures: dict[str, str] |
         lines.append(f"| {t} | {parts['dtwil']:.0f} | {parts['bc']:.1f} | "
                      f"{parts['learners']:.0f} | {n} |")
     lines += _cost_per_cell(protocol, stored, tasks)
+    lines += _throughput(protocol, stored, tasks)
     if figures:
         lines += ["", "## Learning curves (validation score against env steps)", ""]
         lines += [f"![{t}]({path})" for t, path in figures.items()]
@@ -236,6 +237,45 @@ def _cost_per_cell(protocol: Protocol, stored: dict, tasks: list[str]) -> list[s
                 shares = [x for x in map(_evaluation_share, runs) if x is not None]
                 row.append(f"{minutes:.1f}" + (f" ({100 * np.mean(shares):.0f} %)"
                                                if shares else ""))
+            lines.append(f"| {name} | {data} | " + " | ".join(row) + " |")
+    return lines
+
+
+def training_seconds(run: dict[str, Any]) -> float | None:
+    """A cell's wall clock less its evaluations (validation and test), or None where the cell
+    did not record them."""
+    share = _evaluation_share(run)
+    return None if share is None else run["wall_time_s"] * (1.0 - share)
+
+
+def _throughput(protocol: Protocol, stored: dict, tasks: list[str]) -> list[str]:
+    """Markdown lines: per learner cell, env steps and optimizer steps per second of training
+    (evaluation excluded), mean over the finished seeds that recorded them."""
+    from baselines.registry import LEARNERS
+
+    lines = ["", "## Training throughput (per second of one core, evaluation excluded: env "
+             "steps / optimizer steps of every network, where recorded)", "",
+             "| method | data | " + " | ".join(tasks) + " |",
+             "|---|---|" + "---|" * len(tasks)]
+    for m in protocol.methods:
+        name = "BC" if m == "bc" else LEARNERS[m].display
+        for data in protocol.data:
+            row = []
+            for t in tasks:
+                env_rate, opt_rate = [], []
+                for c, r in stored.items():
+                    seconds = training_seconds(r)
+                    if c.kind == "dtwil" or (c.task, c.method, c.data) != (t, m, data) \
+                            or not seconds:
+                        continue
+                    env_rate.append(r.get("env_steps", 0) / seconds)
+                    if r.get("optimizer_steps") is not None:
+                        opt_rate.append(r["optimizer_steps"] / seconds)
+                if not env_rate:
+                    row.append("-")
+                    continue
+                env = f"{np.mean(env_rate):.0f}" if np.mean(env_rate) > 0 else "-"
+                row.append(f"{env} / " + (f"{np.mean(opt_rate):.0f}" if opt_rate else "?"))
             lines.append(f"| {name} | {data} | " + " | ".join(row) + " |")
     return lines
 

@@ -32,7 +32,8 @@ class RewardVecEnvWrapper(VecEnvWrapper):
     reports it, else the action passed to ``step``); ``s'`` the true final observation of an
     episode that ended (``info["terminal_observation"]``), not the reset one. The original
     reward is kept in ``info["original_env_rew"]``; :attr:`env_steps` counts env steps
-    (``n_envs`` per ``step``). Pickled, it keeps only the buffered transitions.
+    (``n_envs`` per ``step``) and :attr:`learned_reward_sum` adds up the learned rewards given
+    out. Pickled, it keeps only the buffered transitions.
 
     Args:
         venv: the VecEnv (one Box observation).
@@ -56,6 +57,7 @@ class RewardVecEnvWrapper(VecEnvWrapper):
         self._pos = 0
         self._full = False
         self.env_steps = 0
+        self.learned_reward_sum = 0.0
         self._last_obs: np.ndarray | None = None
         self._actions: np.ndarray | None = None
         self.episode_true_returns: list[float] = []
@@ -76,6 +78,7 @@ class RewardVecEnvWrapper(VecEnvWrapper):
             for k, v in buf.items():
                 full[k][:len(v)] = v
             state["_buf"] = full
+        state.setdefault("learned_reward_sum", 0.0)  # pickled before it was kept
         self.__dict__.update(state)
         self.class_attributes = dict(inspect.getmembers(self.__class__))
 
@@ -105,6 +108,7 @@ class RewardVecEnvWrapper(VecEnvWrapper):
         learned = np.asarray(self.reward_fn(self._last_obs, acts, next_obs, dones_b),
                              dtype=np.float32).reshape(-1)
         self._true_ret += rews
+        self.learned_reward_sum += float(learned.sum(dtype=np.float64))
         for i, info in enumerate(infos):
             info["original_env_rew"] = float(rews[i])
             info["learned_rew"] = float(learned[i])

@@ -327,7 +327,12 @@ class AdversarialTrainer(Learner):
             n = self._round_size(target)
             if n <= 0:
                 break
+            given = (self.venv_wrapped.learned_reward_sum, self.venv_wrapped.env_steps)
             self.train_gen(n, target)
+            if self.venv_wrapped.env_steps > given[1]:
+                self.logger.record("rollout/learned_rew_mean",
+                                   (self.venv_wrapped.learned_reward_sum - given[0])
+                                   / (self.venv_wrapped.env_steps - given[1]))
             for _ in range(self.n_disc_updates_per_round):
                 stats = self.train_disc()
             self.rounds += 1
