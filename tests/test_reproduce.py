@@ -255,3 +255,28 @@ def test_export_copies_only_the_small_files_and_the_report_reads_them(grid, tmp_
     assert export_cells(protocol, out, dest) == []  # unchanged files are not rewritten
     report = write_report(protocol, dest, docs=tmp_path / "docs", plots=False)
     assert report["done"] == 5
+
+
+def test_a_cell_another_process_runs_is_busy_and_blocks_what_reads_it(tmp_path):
+    import os
+    import socket
+
+    from acil.reproduce.claims import CLAIM_FILE
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    out = tmp_path / "out"
+    claimed = out / "dtwil/M-B/seed0"
+    claimed.mkdir(parents=True)
+    (claimed / CLAIM_FILE).write_text(json.dumps(
+        {"host": socket.gethostname(), "pid": os.getpid(), "started": "now"}))
+    lines: list[str] = []
+    statuses = {s["cell"].name: s for s in reproduce(str(path), out, only=["bc"],
+                                                      log=lines.append)}
+    assert statuses["M+B DTWIL surrogates seed 0"]["status"] == "busy"
+    assert statuses["M+B bc/original seed 0"]["status"] == "done"  # reads nothing of it
+    blocked = statuses["M+B bc/surrogate seed 0"]
+    assert blocked["status"] == "blocked" and "another process is running" in blocked["error"]
+    assert not (claimed / "result.json").exists() and (claimed / CLAIM_FILE).exists()
+    assert any("busy: M+B DTWIL" in line and CLAIM_FILE in line for line in lines)
+    assert run_module.main_exit_code(list(statuses.values())) == 1

@@ -35,6 +35,7 @@ from acil.reproduce.cells import (
     provenance,
     record_code_version,
 )
+from acil.reproduce.claims import CellBusyError, claim_cell
 
 PROTOCOL_COPY = "protocol.toml"
 BACKENDS = ("local", "ray")
@@ -171,24 +172,30 @@ def _has_checkpoint(cell: Cell, folder: Path) -> bool:
 
 
 def execute_cell(protocol_path: str, cell: Cell, out: str, progress: bool = False) -> dict:
-    """Run one cell in this process (the unit the pool and Ray run); returns a status dict
-    ``{"cell", "status": "done" | "failed", "error", "wall_s"}``. Uses one torch thread."""
+    """Run one cell in this process (the unit the pool and Ray run), holding its claim
+    (:mod:`acil.reproduce.claims`); returns a status dict ``{"cell", "status": "done" |
+    "skipped" | "busy" | "failed", "error", "wall_s"}`` ("skipped": another call finished it
+    meanwhile; "busy": another process runs it now). Uses one torch thread."""
     import torch
 
     torch.set_num_threads(1)
     protocol = load_protocol(protocol_path)
     out_path = Path(out)
     folder = out_path / cell.folder
-    folder.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     try:
-        record_code_version(folder, resumed=_has_checkpoint(cell, folder))
-        if cell.kind == "dtwil":
-            run_dtwil_cell(protocol, cell, out_path, progress=progress)
-        else:
-            run_learner_cell(protocol, cell, out_path)
-        (folder / "error.txt").unlink(missing_ok=True)
+        with claim_cell(folder):
+            if (folder / RESULT_FILE).exists():  # finished by another call meanwhile
+                return {"cell": cell, "status": "skipped", "wall_s": 0.0}
+            record_code_version(folder, resumed=_has_checkpoint(cell, folder))
+            if cell.kind == "dtwil":
+                run_dtwil_cell(protocol, cell, out_path, progress=progress)
+            else:
+                run_learner_cell(protocol, cell, out_path)
+            (folder / "error.txt").unlink(missing_ok=True)
         return {"cell": cell, "status": "done", "wall_s": time.time() - t0}
+    except CellBusyError as exc:  # running in another process: not this call's failure
+        return {"cell": cell, "status": "busy", "error": str(exc), "wall_s": 0.0}
     except Exception as exc:  # noqa: BLE001 - one failed cell must not stop the grid
         (folder / "error.txt").write_text(traceback.format_exc())
         return {"cell": cell, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
@@ -397,7 +404,7 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
     def on_done(status: dict) -> None:
         cell = status["cell"]
         statuses[cell] = status
-        if status["status"] == "done":
+        if status["status"] in ("done", "skipped"):
             finished[cell] = load_stored(out, cell) or {}
         remaining.pop(cell, None)
         left = sum(v for v in remaining.values() if v is not None) / max(1, workers)
@@ -408,21 +415,25 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
                 f"{format_minutes(left)}")
         if status["status"] == "failed":
             line += f"\n    {status.get('error')} (see {out / cell.folder / 'error.txt'})"
+        elif status["status"] == "busy":
+            line += f"\n    {status.get('error')}"
         log(line)
 
     scheduler = _Scheduler(cells, finished)
 
     def on_cell(status: dict) -> None:
-        scheduler.done(status["cell"], status["status"] == "done")
+        scheduler.done(status["cell"], status["status"] in ("done", "skipped"))
         on_done(status)
         for cell in scheduler.blocked():
             block(cell)
 
     def block(cell: Cell) -> None:
-        statuses[cell] = {"cell": cell, "status": "blocked",
-                          "error": f"needs {cell.needs().name}, which did not finish"}
+        need = cell.needs()
+        why = ("which another process is running" if statuses.get(need, {}).get("status")
+               == "busy" else "which did not finish")
+        statuses[cell] = {"cell": cell, "status": "blocked", "error": f"needs {need.name}, {why}"}
         remaining.pop(cell, None)
-        log(f"blocked: {cell.name} (needs {cell.needs().name}, which did not finish)")
+        log(f"blocked: {cell.name} (needs {need.name}, {why})")
 
     if backend == "ray":
         _run_ray(protocol, scheduler, out, address, workers, on_cell)
