@@ -249,7 +249,8 @@ def test_export_copies_only_the_small_files_and_the_report_reads_them(grid, tmp_
     dest = tmp_path / "results"
     written = export_cells(protocol, out, dest)
     names = {p.name for p in written}
-    assert names == {"protocol.toml", "result.json", "evals.csv", "episodes.csv"}
+    assert names == {"protocol.toml", "result.json", "evals.csv", "progress.csv",
+                     "episodes.csv"}
     assert not list(dest.rglob("*.zip")) and not list(dest.rglob("*.npz"))
     assert not list(dest.rglob("*.hdf5"))
     assert export_cells(protocol, out, dest) == []  # unchanged files are not rewritten

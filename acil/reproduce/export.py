@@ -1,8 +1,10 @@
 """Copy the small files of finished cells out of an output folder (for a results tree in git).
 
 Only what the report reads and what a reader checks it against: the protocol file, each cell's
-``result.json``, its learning curve ``evals.csv`` and, for DTWIL cells, ``episodes.csv`` (one
-row per alignment episode). Never models, checkpoints, replay buffers or datasets: their
+``result.json``, its learning curve ``evals.csv``, for learner cells the training log
+``progress.csv`` (the learner's own metrics, e.g. discriminator accuracy, learned reward and
+episode lengths: what the diagnosis of a failed cell reads; about 15 KB) and, for DTWIL cells,
+``episodes.csv`` (one row per alignment episode). Never models, checkpoints, replay buffers or datasets: their
 content hashes are in the provenance.
 """
 
@@ -16,7 +18,7 @@ from acil.protocol import Protocol
 from acil.reproduce.cells import RESULT_FILE, load_stored, plan
 
 #: Files copied from a learner cell's folder and from a DTWIL cell's folder.
-LEARNER_FILES = (RESULT_FILE, "evals.csv")
+LEARNER_FILES = (RESULT_FILE, "evals.csv", "progress.csv")
 DTWIL_FILES = (RESULT_FILE, "dtwil/episodes.csv")
 
 
