@@ -177,8 +177,11 @@ def test_a_changed_setting_of_a_stored_cell_is_refused(grid, tmp_path):
 
 def test_the_report_renders_the_tables(grid, tmp_path):
     path, out, _ = grid
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs/tiny_notes.md").write_text("# diagnoses\n")
     report = write_report(load_protocol(str(path)), out, docs=tmp_path / "docs")
     md = (tmp_path / "docs/tiny.md").read_text()
+    assert "[tiny_notes.md](tiny_notes.md)" in md  # the hand-written page beside it
     assert report["done"] == 5 == report["cells"]
     for heading in ("## Table 1: score", "Projected BC against DTWIL+BC", "with and without",
                     "The surrogate demonstrations", "Wall clock"):
