@@ -4,8 +4,8 @@ Only what the report reads and what a reader checks it against: the protocol fil
 ``result.json``, its learning curve ``evals.csv``, for learner cells the training log
 ``progress.csv`` (the learner's own metrics, e.g. discriminator accuracy, learned reward and
 episode lengths: what the diagnosis of a failed cell reads; about 15 KB) and, for DTWIL cells,
-``episodes.csv`` (one row per alignment episode). Never models, checkpoints, replay buffers or datasets: their
-content hashes are in the provenance.
+``episodes.csv`` (one row per alignment episode). Never models, checkpoints, replay buffers or
+datasets: their content hashes are in the provenance.
 """
 
 from __future__ import annotations
