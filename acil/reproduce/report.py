@@ -31,22 +31,31 @@ def _metric(task: str) -> str:
     return "success" if task.startswith("M+") else "return"
 
 
+def _digits(task: str, dtw: bool = False) -> int:
+    return 1 if dtw else (2 if _metric(task) == "success" else 0)
+
+
 def _fmt(values: Sequence[float], task: str, dtw: bool = False) -> str:
     values = [v for v in values if v is not None and not math.isnan(v)]
     if not values:
         return "-"
     mean, std = float(np.mean(values)), float(np.std(values))
-    digits = 1 if dtw else (2 if _metric(task) == "success" else 0)
+    digits = _digits(task, dtw)
     n = f" ({len(values)})" if len(values) != 3 else ""
     return f"{mean:.{digits}f} ± {std:.{digits}f}{n}"
 
 
+def _fmt_paper(mean_std: Sequence[float] | None, task: str, dtw: bool = False) -> str:
+    """A paper number ``(mean, std)`` with the digits of ours beside it."""
+    if mean_std is None:
+        return "-"
+    digits = _digits(task, dtw)
+    return f"{mean_std[0]:.{digits}f} ± {mean_std[1]:.{digits}f}"
+
+
 def _paper(task: str, method: str, dtw: bool = False) -> str:
     entry = TABLE1.get(task, {}).get(method)
-    if entry is None:
-        return "-"
-    mean, std = entry[1] if dtw else entry[0]
-    return f"{mean:g} ± {std:g}"
+    return "-" if entry is None else _fmt_paper(entry[1] if dtw else entry[0], task, dtw)
 
 
 def collect(protocol: Protocol, out: str | os.PathLike) -> tuple[list[Cell], dict[Cell, dict]]:
@@ -153,11 +162,11 @@ def render(protocol: Protocol, out: str | os.PathLike, figures: dict[str, str] |
             diff = "-"
             if len(bc) >= 2 and len(dt) >= 2:
                 d, lo, hi = bootstrap_mean_difference(dt, bc, seed=0)
-                digits = 2 if _metric(t) == "success" else 0
+                digits = _digits(t)
                 diff = f"{d:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]"
             paper = BC_VS_DTWIL.get(t)
-            pb = "-" if paper is None else f"{paper[0][0]:g} ± {paper[0][1]:g}"
-            pd = "-" if paper is None else f"{paper[1][0]:g} ± {paper[1][1]:g}"
+            pb = _fmt_paper(None if paper is None else paper[0], t)
+            pd = _fmt_paper(None if paper is None else paper[1], t)
             lines.append(f"| {t} | {_fmt(bc, t)} | {_fmt(dt, t)} | {diff} | {pb} | {pd} |")
 
     # --- surrogate-data table
