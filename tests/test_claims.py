@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from acil.reproduce.claims import CLAIM_FILE, TORN_AFTER_S, CellBusyError, claim_cell
+from acil.claims import CLAIM_FILE, TORN_AFTER_S, CellBusyError, claim_cell
 
 
 def dead_pid() -> int:
@@ -39,8 +39,8 @@ def test_the_claim_names_this_process_and_goes_with_the_block(tmp_path):
 
 def test_a_live_claim_or_one_of_another_host_makes_the_cell_busy(tmp_path):
     live = tmp_path / "live"
-    write_claim(live, host=socket.gethostname(), pid=os.getpid(), started="then")
-    with pytest.raises(CellBusyError, match=rf"process {os.getpid()} on .*delete .*{CLAIM_FILE}"):
+    write_claim(live, host=socket.gethostname(), pid=os.getppid(), started="then")
+    with pytest.raises(CellBusyError, match=rf"process {os.getppid()} on .*delete .*{CLAIM_FILE}"):
         with claim_cell(live):
             pytest.fail("ran a claimed cell")
     assert json.loads((live / CLAIM_FILE).read_text())["started"] == "then"  # left alone
@@ -77,3 +77,25 @@ def test_a_claim_replaced_meanwhile_is_not_removed(tmp_path):
     with claim_cell(folder) as path:
         path.write_text(json.dumps({"host": "elsewhere", "pid": 1, "started": "now"}))
     assert json.loads(path.read_text())["host"] == "elsewhere"
+
+
+def test_this_process_holds_its_own_claim_again_and_the_outer_block_removes_it(tmp_path):
+    folder = tmp_path / "cell"
+    with claim_cell(folder) as outer:
+        with claim_cell(folder) as inner:
+            assert inner == outer
+        assert outer.exists()  # the inner block leaves it
+    assert not outer.exists()
+
+
+def test_a_comparison_run_another_process_holds_is_busy_and_untouched(tmp_path):
+    from acil.compare import CompareConfig, RunSpec, execute_run
+
+    spec = RunSpec("M+B", "bc", "original", 0)
+    config = CompareConfig(tasks=["M+B"], methods=["bc"], data=["original"], seeds=[0],
+                           out=str(tmp_path), log_formats=["csv"])
+    folder = tmp_path / spec.folder
+    write_claim(folder, host=socket.gethostname(), pid=os.getppid(), started="then")
+    status = execute_run(spec, config)
+    assert status["status"] == "busy" and str(os.getppid()) in status["error"]
+    assert sorted(p.name for p in folder.iterdir()) == [CLAIM_FILE]

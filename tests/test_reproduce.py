@@ -265,7 +265,7 @@ def test_a_cell_another_process_runs_is_busy_and_blocks_what_reads_it(tmp_path):
     import os
     import socket
 
-    from acil.reproduce.claims import CLAIM_FILE
+    from acil.claims import CLAIM_FILE
 
     path = tmp_path / "tiny.toml"
     path.write_text(TINY)
@@ -273,7 +273,7 @@ def test_a_cell_another_process_runs_is_busy_and_blocks_what_reads_it(tmp_path):
     claimed = out / "dtwil/M-B/seed0"
     claimed.mkdir(parents=True)
     (claimed / CLAIM_FILE).write_text(json.dumps(
-        {"host": socket.gethostname(), "pid": os.getpid(), "started": "now"}))
+        {"host": socket.gethostname(), "pid": os.getppid(), "started": "now"}))
     lines: list[str] = []
     statuses = {s["cell"].name: s for s in reproduce(str(path), out, only=["bc"],
                                                       log=lines.append)}

@@ -46,8 +46,8 @@ def run_grid(config: CompareConfig, progress: bool = True) -> list[dict[str, Any
     out = [statuses[s] | {"run": asdict(s)} for s in specs]
     if progress:
         for r in out:
-            if r["status"] == "failed":
-                print(f"  failed: {r['folder']}: {r.get('error')}", flush=True)
+            if r["status"] in ("failed", "busy"):
+                print(f"  {r['status']}: {r['folder']}: {r.get('error')}", flush=True)
     return out
 
 

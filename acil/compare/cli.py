@@ -141,13 +141,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from acil.compare import run_grid, write_report
 
     config = config_from_args(args)
-    failed = 0
+    failed = busy = 0
     if not args.table_only:
         statuses = run_grid(config)
         failed = sum(s["status"] == "failed" for s in statuses)
+        busy = sum(s["status"] == "busy" for s in statuses)
     report = write_report(config.out, tasks=config.tasks, plots=not args.no_plots)
     print(report["markdown"])
     print(f"table: {report['table_md']}; plots: {', '.join(report['plots']) or '-'}")
     if failed:
         print(f"{failed} run(s) failed; see error.txt in their folders; rerun to retry them")
-    return 1 if failed else 0
+    if busy:
+        print(f"{busy} run(s) left to the other processes running them; rerun once they stop")
+    return 1 if failed or busy else 0

@@ -57,6 +57,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 
 from acgym.errors import ACILError
+from acil.claims import CellBusyError, claim_cell
 from acil.compare.config import FINAL_SEED_OFFSET, RESULT_FILE, CompareConfig, RunSpec
 from acil.compare.data import load_data
 
@@ -436,21 +437,33 @@ def execute_run(spec: RunSpec, config: CompareConfig,
 
     ``extra`` is merged into ``result.json`` (e.g. a protocol's provenance).
 
+    Only one process runs a run folder at a time (its claim, :mod:`acil.claims`); a
+    run another live process holds is left to it.
+
     Returns:
-        ``{"status": "done" | "skipped" | "failed", "folder": ..., "error": ...}``.
+        ``{"status": "done" | "skipped" | "busy" | "failed", "folder": ..., "error": ...}``.
     """
     import torch
 
+    torch.set_num_threads(1)
+    run_dir = Path(config.out) / spec.folder
+    try:
+        with claim_cell(run_dir):
+            return _execute_claimed(spec, config, extra, run_dir)
+    except CellBusyError as exc:
+        return {"status": "busy", "folder": str(run_dir), "error": str(exc)}
+
+
+def _execute_claimed(spec: RunSpec, config: CompareConfig, extra: dict[str, Any] | None,
+                     run_dir: Path) -> dict[str, Any]:
+    """:func:`execute_run` once this process holds the run's claim."""
     from baselines.evaluation import evaluate_policy
     from baselines.throughput import OptimizerStepCounter
 
-    torch.set_num_threads(1)
-    run_dir = Path(config.out) / spec.folder
     result_path = run_dir / RESULT_FILE
     if result_path.exists():
         _remove_checkpoint(run_dir)  # left by a run stopped right after its result
         return {"status": "skipped", "folder": str(run_dir)}
-    run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "error.txt").unlink(missing_ok=True)
     t0 = time.time()
     try:

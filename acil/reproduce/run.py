@@ -21,6 +21,7 @@ from typing import Any
 
 from acgym.errors import ACILError
 from acgym.io_utils import atomic_path
+from acil.claims import CellBusyError, claim_cell
 from acil.protocol import Protocol, check_held_out, load_protocol
 from acil.reproduce.cells import (
     RESULT_FILE,
@@ -35,7 +36,6 @@ from acil.reproduce.cells import (
     provenance,
     record_code_version,
 )
-from acil.reproduce.claims import CellBusyError, claim_cell
 
 PROTOCOL_COPY = "protocol.toml"
 BACKENDS = ("local", "ray")
@@ -173,7 +173,7 @@ def _has_checkpoint(cell: Cell, folder: Path) -> bool:
 
 def execute_cell(protocol_path: str, cell: Cell, out: str, progress: bool = False) -> dict:
     """Run one cell in this process (the unit the pool and Ray run), holding its claim
-    (:mod:`acil.reproduce.claims`); returns a status dict ``{"cell", "status": "done" |
+    (:mod:`acil.claims`); returns a status dict ``{"cell", "status": "done" |
     "skipped" | "busy" | "failed", "error", "wall_s"}`` ("skipped": another call finished it
     meanwhile; "busy": another process runs it now). Uses one torch thread."""
     import torch

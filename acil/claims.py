@@ -8,7 +8,9 @@ with ``O_CREAT | O_EXCL`` (atomic on a local or NFSv3+ disk), holding the host, 
 and the start time; the file goes when the cell stops, whatever the outcome. A claim whose
 process is gone (same host, no such process id: a killed run) is taken over; a claim of a live
 process, or of another host (whose processes cannot be checked from here), makes the cell
-:class:`CellBusyError`.
+:class:`CellBusyError`. A claim this process already holds is held again (``acil reproduce``
+claims a learner cell and the comparison run inside it claims the same folder), and the outer
+claim removes it.
 """
 
 from __future__ import annotations
@@ -73,6 +75,11 @@ def claim_cell(folder: str | os.PathLike) -> Iterator[Path]:
     path = folder / CLAIM_FILE
     record = {"host": socket.gethostname(), "pid": os.getpid(),
               "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    held = _holder(path)
+    if held is not None and (held.get("host"), held.get("pid")) == (record["host"],
+                                                                    record["pid"]):
+        yield path  # this process's own claim, from an outer block that removes it
+        return
     for _ in range(2):  # a second try after removing a stale claim
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
