@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -228,31 +228,31 @@ def _evaluation_share(run: dict[str, Any]) -> float | None:
     return (spent["validation"] + spent["test"]) / run["wall_time_s"]
 
 
-def _cost_per_cell(protocol: Protocol, stored: dict, tasks: list[str]) -> list[str]:
-    """Markdown lines: mean minutes of one core per learner cell, by method and data, with the
-    share spent evaluating where the cells recorded it."""
+def _per_learner_cell(protocol: Protocol, stored: dict, tasks: list[str], title: str,
+                      cell_text: Callable[[list[dict]], str]) -> list[str]:
+    """Markdown lines: a table with a row per method and data, a column per task, each entry
+    ``cell_text(the finished learner cells' results)`` (``-`` where none)."""
     from baselines.registry import LEARNERS
 
-    lines = ["", "## Cost per cell (minutes of one core, mean over the finished seeds; "
-             "share spent evaluating where recorded)", "",
-             "| method | data | " + " | ".join(tasks) + " |",
+    lines = ["", f"## {title}", "", "| method | data | " + " | ".join(tasks) + " |",
              "|---|---|" + "---|" * len(tasks)]
     for m in protocol.methods:
         name = "BC" if m == "bc" else LEARNERS[m].display
         for data in protocol.data:
             row = []
             for t in tasks:
-                runs = [r for c, r in stored.items() if c.kind != "dtwil" and c.task == t
-                        and c.method == m and c.data == data]
-                if not runs:
-                    row.append("-")
-                    continue
-                minutes = np.mean([r.get("wall_time_s", 0.0) for r in runs]) / 60
-                shares = [x for x in map(_evaluation_share, runs) if x is not None]
-                row.append(f"{minutes:.1f}" + (f" ({100 * np.mean(shares):.0f} %)"
-                                               if shares else ""))
+                runs = [r for c, r in stored.items() if c.kind != "dtwil"
+                        and (c.task, c.method, c.data) == (t, m, data)]
+                row.append(cell_text(runs) if runs else "-")
             lines.append(f"| {name} | {data} | " + " | ".join(row) + " |")
     return lines
+
+
+def _cost_text(runs: list[dict]) -> str:
+    """Mean minutes of one core, with the share spent evaluating where recorded."""
+    minutes = np.mean([r.get("wall_time_s", 0.0) for r in runs]) / 60
+    shares = [x for x in map(_evaluation_share, runs) if x is not None]
+    return f"{minutes:.1f}" + (f" ({100 * np.mean(shares):.0f} %)" if shares else "")
 
 
 def training_seconds(run: dict[str, Any]) -> float | None:
@@ -262,36 +262,27 @@ def training_seconds(run: dict[str, Any]) -> float | None:
     return None if share is None else run["wall_time_s"] * (1.0 - share)
 
 
-def _throughput(protocol: Protocol, stored: dict, tasks: list[str]) -> list[str]:
-    """Markdown lines: per learner cell, env steps and optimizer steps per second of training
-    (evaluation excluded), mean over the finished seeds that recorded them."""
-    from baselines.registry import LEARNERS
+def _throughput_text(runs: list[dict]) -> str:
+    """Env steps / optimizer steps per second of training, mean over the cells that recorded
+    them (``-`` for no env steps, ``?`` for uncounted optimizer steps)."""
+    timed = [(r, s) for r in runs if (s := training_seconds(r))]
+    if not timed:
+        return "-"
+    env = float(np.mean([r.get("env_steps", 0) / s for r, s in timed]))
+    opt = [r["optimizer_steps"] / s for r, s in timed if r.get("optimizer_steps") is not None]
+    return (f"{env:.0f}" if env > 0 else "-") + " / " + (f"{np.mean(opt):.0f}" if opt else "?")
 
-    lines = ["", "## Training throughput (per second of one core, evaluation excluded: env "
-             "steps / optimizer steps of every network, where recorded)", "",
-             "| method | data | " + " | ".join(tasks) + " |",
-             "|---|---|" + "---|" * len(tasks)]
-    for m in protocol.methods:
-        name = "BC" if m == "bc" else LEARNERS[m].display
-        for data in protocol.data:
-            row = []
-            for t in tasks:
-                env_rate, opt_rate = [], []
-                for c, r in stored.items():
-                    seconds = training_seconds(r)
-                    if c.kind == "dtwil" or (c.task, c.method, c.data) != (t, m, data) \
-                            or not seconds:
-                        continue
-                    env_rate.append(r.get("env_steps", 0) / seconds)
-                    if r.get("optimizer_steps") is not None:
-                        opt_rate.append(r["optimizer_steps"] / seconds)
-                if not env_rate:
-                    row.append("-")
-                    continue
-                env = f"{np.mean(env_rate):.0f}" if np.mean(env_rate) > 0 else "-"
-                row.append(f"{env} / " + (f"{np.mean(opt_rate):.0f}" if opt_rate else "?"))
-            lines.append(f"| {name} | {data} | " + " | ".join(row) + " |")
-    return lines
+
+def _cost_per_cell(protocol: Protocol, stored: dict, tasks: list[str]) -> list[str]:
+    return _per_learner_cell(protocol, stored, tasks, "Cost per cell (minutes of one core, "
+                             "mean over the finished seeds; share spent evaluating where "
+                             "recorded)", _cost_text)
+
+
+def _throughput(protocol: Protocol, stored: dict, tasks: list[str]) -> list[str]:
+    return _per_learner_cell(protocol, stored, tasks, "Training throughput (per second of one "
+                             "core, evaluation excluded: env steps / optimizer steps of every "
+                             "network, where recorded)", _throughput_text)
 
 
 def write_report(protocol: Protocol, out: str | os.PathLike,
