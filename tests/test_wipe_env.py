@@ -124,3 +124,16 @@ def test_constructor_rejects_bad_arguments():
         WipeEnv(has_renderer=True)
     with pytest.raises(ValueError, match="positive int"):
         WipeEnv(horizon=0)
+
+
+def test_robosuite_info_lines_are_held_back_and_its_level_restored(env, capfd):
+    import logging
+
+    from acgym.envs.wipe import ROBOSUITE_LOGGER
+
+    logger = logging.getLogger(ROBOSUITE_LOGGER)
+    before = logger.level
+    capfd.readouterr()
+    env.reset(seed=3)  # a hard reset loads the robot's controller again
+    assert "Loading controller configuration" not in capfd.readouterr().err
+    assert logger.level == before  # robosuite's other INFO lines still pass

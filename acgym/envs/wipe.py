@@ -25,6 +25,9 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
+import logging
+from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
@@ -56,7 +59,26 @@ _FIXED_KWARGS = frozenset(
     }
 )
 
+#: The name of robosuite's logger (``robosuite.utils.log_utils.DefaultLogger``).
+ROBOSUITE_LOGGER = "robosuite_logs"
+
 _compat_patched = False
+
+
+@contextlib.contextmanager
+def _robosuite_warnings_only() -> Iterator[None]:
+    """Hold robosuite's logger at WARNING while a robosuite env is built or reset (robosuite
+    prints an INFO line, "Loading controller configuration ...", each time it loads the robot,
+    so every evaluation episode would print one); its level is restored after, and a level set
+    above INFO is kept."""
+    logger = logging.getLogger(ROBOSUITE_LOGGER)
+    before = logger.level
+    if logger.getEffectiveLevel() < logging.WARNING:
+        logger.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        logger.setLevel(before)
 
 
 def _patch_robosuite_for_mujoco() -> None:
@@ -169,17 +191,18 @@ class WipeEnv(gym.Env):
 
         self.render_mode = None
         self.horizon = int(horizon)
-        self.rs_env = robosuite.make(
-            "Wipe",
-            robots="Panda",
-            has_renderer=False,
-            has_offscreen_renderer=False,
-            use_camera_obs=False,
-            use_object_obs=True,
-            ignore_done=True,
-            horizon=self.horizon,
-            **robosuite_kwargs,
-        )
+        with _robosuite_warnings_only():
+            self.rs_env = robosuite.make(
+                "Wipe",
+                robots="Panda",
+                has_renderer=False,
+                has_offscreen_renderer=False,
+                use_camera_obs=False,
+                use_object_obs=True,
+                ignore_done=True,
+                horizon=self.horizon,
+                **robosuite_kwargs,
+            )
         if self.rs_env.action_dim != WIPE_ACTION_DIM:
             dim = self.rs_env.action_dim
             self.rs_env.close()
@@ -261,7 +284,8 @@ class WipeEnv(gym.Env):
         self.rs_env.rng = rng
         # hard_reset=False keeps the arena, which holds its own reference to the generator
         self.rs_env.model.mujoco_arena.rng = rng
-        rs_obs = self.rs_env.reset()
+        with _robosuite_warnings_only():  # a hard reset rebuilds the robot and logs it
+            rs_obs = self.rs_env.reset()
         self._t = 0
         self._episode_over = False
         return self._flat_obs(rs_obs), self._info()
