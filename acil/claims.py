@@ -63,6 +63,16 @@ def _is_stale(path: Path, record: dict | None) -> bool:
     return record.get("host") == socket.gethostname() and not _alive(int(record.get("pid", -1)))
 
 
+def live_claim(folder: str | os.PathLike) -> dict | None:
+    """The record (``host``, ``pid``, ``started``) of the claim a live process (or one on
+    another host) holds on ``folder``, or None when nothing runs it."""
+    path = Path(folder) / CLAIM_FILE
+    if not path.exists():
+        return None
+    record = _holder(path)
+    return None if record is None or _is_stale(path, record) else record
+
+
 @contextlib.contextmanager
 def claim_cell(folder: str | os.PathLike) -> Iterator[Path]:
     """Hold ``<folder>/running.json`` while the block runs (the folder is created).

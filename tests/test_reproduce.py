@@ -283,4 +283,28 @@ def test_a_cell_another_process_runs_is_busy_and_blocks_what_reads_it(tmp_path):
     assert blocked["status"] == "blocked" and "another process is running" in blocked["error"]
     assert not (claimed / "result.json").exists() and (claimed / CLAIM_FILE).exists()
     assert any("busy: M+B DTWIL" in line and CLAIM_FILE in line for line in lines)
+    assert f"running now: M+B DTWIL surrogates seed 0 (process {os.getppid()}" in lines[0]
+    assert "no checkpoint yet" in lines[0]
     assert run_module.main_exit_code(list(statuses.values())) == 1
+
+
+def test_the_progress_of_a_running_cell_comes_from_its_checkpoint(tmp_path):
+    from acil.compare.execute import CALLBACK_STATE
+
+    p = load_protocol("table1")
+    dtwil, bc = Cell("dtwil", "H+B", 0), Cell("learner", "H+B", 0, "bc", "original")
+    gail = Cell("learner", "H+B", 0, "gail", "original")
+    for cell in (dtwil, bc, gail):
+        assert run_module.cell_progress(p, cell, tmp_path / cell.folder) == "no checkpoint yet"
+    episodes = tmp_path / dtwil.folder / "dtwil" / "episodes.csv"
+    episodes.parent.mkdir(parents=True)
+    episodes.write_text("iteration,expert,steps\n0,0,136\n1,1,1000\n")
+    assert run_module.cell_progress(p, dtwil, tmp_path / dtwil.folder) == \
+        "1,136 of 50,000 env steps"
+    for cell, step in ((bc, 2000), (gail, 20480)):
+        (tmp_path / cell.folder).mkdir(parents=True)
+        (tmp_path / cell.folder / CALLBACK_STATE).write_text(json.dumps({"num_timesteps": step}))
+    assert run_module.cell_progress(p, bc, tmp_path / bc.folder) == \
+        "2,000 of 10,000 gradient steps"
+    assert run_module.cell_progress(p, gail, tmp_path / gail.folder) == \
+        "20,480 of 50,000 env steps"

@@ -21,7 +21,7 @@ from typing import Any
 
 from acgym.errors import ACILError
 from acgym.io_utils import atomic_path
-from acil.claims import CellBusyError, claim_cell
+from acil.claims import CellBusyError, claim_cell, live_claim
 from acil.protocol import Protocol, check_held_out, load_protocol
 from acil.reproduce.cells import (
     RESULT_FILE,
@@ -251,6 +251,42 @@ def format_minutes(minutes: float | None) -> str:
     return f"{int(minutes // 60)} h {minutes % 60:.0f} min"
 
 
+def cell_progress(protocol: Protocol, cell: Cell, folder: Path) -> str:
+    """How far an unfinished cell got by its last checkpoint: ``"34,261 of 50,000 env steps"``
+    (DTWIL: its alignment episodes so far; a learner: its checkpoint's timestep), or
+    ``"no checkpoint yet"``."""
+    from acil.compare.execute import CALLBACK_STATE
+
+    if cell.kind == "dtwil":
+        episodes = folder / "dtwil" / "episodes.csv"
+        if episodes.exists():
+            import csv
+
+            with open(episodes, newline="") as f:
+                steps = sum(int(row["steps"]) for row in csv.DictReader(f))
+            return f"{steps:,} of {protocol.env_steps:,} env steps"
+    elif (folder / CALLBACK_STATE).exists():
+        state = json.loads((folder / CALLBACK_STATE).read_text())
+        unit, budget = (("gradient steps", protocol.bc_batches) if cell.method == "bc"
+                        else ("env steps", protocol.env_steps))
+        return f"{int(state['num_timesteps']):,} of {budget:,} {unit}"
+    return "no checkpoint yet"
+
+
+def running_cells(protocol: Protocol, cells: Sequence[Cell], out: Path,
+                  finished: dict[Cell, dict]) -> list[str]:
+    """One line per unfinished cell a live process holds (:func:`~acil.claims.live_claim`):
+    the cell, its process and how far its last checkpoint got."""
+    lines = []
+    for cell in cells:
+        if cell in finished or (holder := live_claim(out / cell.folder)) is None:
+            continue
+        lines.append(f"  running now: {cell.name} (process {holder.get('pid')} on "
+                     f"{holder.get('host')}, since {holder.get('started')}): "
+                     f"{cell_progress(protocol, cell, out / cell.folder)}")
+    return lines
+
+
 def plan_table(protocol: Protocol, cells: Sequence[Cell], finished: dict[Cell, dict],
                workers: int) -> str:
     """The grid's plan, one line per stage and method: cells, finished, estimated cost."""
@@ -394,7 +430,8 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
     if not dry_run or (out / PROTOCOL_COPY).exists():
         prepare_out(protocol, out)  # with an existing copy: only checks it
     finished = check_cells(protocol, out, cells)
-    log(plan_table(protocol, cells, finished, workers))
+    log("\n".join([plan_table(protocol, cells, finished, workers)]
+                  + running_cells(protocol, cells, out, finished)))
     statuses = {c: {"cell": c, "status": "skipped"} for c in finished}
     if dry_run:
         return [statuses.get(c, {"cell": c, "status": "planned"}) for c in cells]
