@@ -308,3 +308,72 @@ def test_the_progress_of_a_running_cell_comes_from_its_checkpoint(tmp_path):
         "2,000 of 10,000 gradient steps"
     assert run_module.cell_progress(p, gail, tmp_path / gail.folder) == \
         "20,480 of 50,000 env steps"
+
+
+def _exported_without(grid, tmp_path, cell_folder: str) -> Path:
+    """The tiny grid exported (no datasets, as in a results tree) with one cell's result
+    removed, so that it must run again on the DTWIL surrogates the tree does not hold."""
+    from acil.reproduce.export import export_cells
+
+    path, out, _ = grid
+    dest = tmp_path / "exported"
+    export_cells(load_protocol(str(path)), out, dest)
+    (dest / cell_folder / "result.json").unlink()
+    assert not (dest / "dtwil/M-B/seed0/surrogate.hdf5").exists()
+    return dest
+
+
+def test_lost_surrogates_are_made_again_and_must_be_the_recorded_ones(grid, tmp_path):
+    from acil.reproduce.cells import content_hash
+
+    path, out, _ = grid
+    dtwil_result = json.loads((out / "dtwil/M-B/seed0/result.json").read_text())
+    original = content_hash(out / "dtwil/M-B/seed0/surrogate.hdf5")
+    assert dtwil_result["surrogate_sha256"] == original
+    dest = _exported_without(grid, tmp_path, "runs/M-B/gaifo/surrogate/seed0")
+    lines = []
+    statuses = reproduce(str(path), dest, log=lines.append)
+    got = {s["cell"].name: s["status"] for s in statuses}
+    assert got["M+B DTWIL surrogates seed 0"] == "done", got
+    assert got["M+B gaifo/surrogate seed 0"] == "done"
+    assert any("runs again: M+B DTWIL surrogates seed 0" in line for line in lines)
+    assert content_hash(dest / "dtwil/M-B/seed0/surrogate.hdf5") == original
+    # the stored result stands: it is the same run's
+    assert json.loads((dest / "dtwil/M-B/seed0/result.json").read_text()) == dtwil_result
+
+
+def test_regenerated_surrogates_that_differ_are_refused(grid, tmp_path):
+    path, _, _ = grid
+    dest = _exported_without(grid, tmp_path, "runs/M-B/gaifo/surrogate/seed0")
+    stored_path = dest / "dtwil/M-B/seed0/result.json"
+    stored = json.loads(stored_path.read_text())
+    stored["best_dtw_mean"] += 1.0  # as if the lost run had found other surrogates
+    stored_path.write_text(json.dumps(stored))
+    statuses = reproduce(str(path), dest, log=lambda *_: None)
+    got = {s["cell"].name: s for s in statuses}
+    assert got["M+B DTWIL surrogates seed 0"]["status"] == "failed"
+    assert "SurrogateMismatchError" in got["M+B DTWIL surrogates seed 0"]["error"]
+    assert "best_dtw_mean" in got["M+B DTWIL surrogates seed 0"]["error"]
+    assert got["M+B gaifo/surrogate seed 0"]["status"] == "blocked"
+    assert not (dest / "dtwil/M-B/seed0/surrogate.hdf5").exists()
+    assert (dest / "dtwil/M-B/seed0/surrogate.regenerated.hdf5").exists()
+
+
+def test_a_recorded_hash_that_differs_refuses_the_regenerated_file(grid, tmp_path):
+    from acil.reproduce.surrogates import SurrogateMismatchError, accept_regenerated
+
+    path, out, _ = grid
+    protocol = load_protocol(str(path))
+    cell = Cell("dtwil", "M+B", 0)
+    folder = tmp_path / cell.folder
+    folder.mkdir(parents=True)
+    (folder / "surrogate.hdf5").write_bytes((out / cell.folder / "surrogate.hdf5").read_bytes())
+    stored = json.loads((out / cell.folder / "result.json").read_text())
+    learner = tmp_path / "runs/M-B/bc/surrogate/seed0"
+    learner.mkdir(parents=True)
+    (learner / "result.json").write_text(json.dumps({"provenance": {"data": [
+        {"source": "dtwil/M-B/seed0/surrogate.hdf5", "sha256": "0" * 64}]}}))
+    (folder / "result.json").write_text(json.dumps(stored))
+    with pytest.raises(SurrogateMismatchError, match="runs/M-B/bc/surrogate/seed0 recorded"):
+        accept_regenerated(protocol, tmp_path, cell, stored, dict(stored))
+    assert (folder / "surrogate.regenerated.hdf5").exists()

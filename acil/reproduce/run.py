@@ -30,12 +30,14 @@ from acil.reproduce.cells import (
     cell_settings,
     check_stored,
     compare_config,
+    content_hash,
     data_record,
     load_stored,
     plan,
     provenance,
     record_code_version,
 )
+from acil.reproduce.surrogates import SURROGATE_FILE, accept_regenerated, lost_surrogates
 
 PROTOCOL_COPY = "protocol.toml"
 BACKENDS = ("local", "ray")
@@ -99,7 +101,14 @@ def _write_result(path: Path, payload: dict) -> None:
 
 def run_dtwil_cell(protocol: Protocol, cell: Cell, out: Path, progress: bool = False) -> dict:
     """DTWIL's surrogate generation for ``cell`` (resumed from its checkpoint when there is
-    one), then ``surrogate.hdf5`` and ``result.json``."""
+    one), then ``surrogate.hdf5`` and ``result.json``.
+
+    A cell that has finished but lost its ``surrogate.hdf5`` (:mod:`acil.reproduce.surrogates`)
+    runs again and keeps its stored result; the new file must be the recorded one.
+
+    Raises:
+        SurrogateMismatchError: a regenerated dataset that differs from the recorded one.
+    """
     import numpy as np
 
     import acgym
@@ -109,6 +118,7 @@ def run_dtwil_cell(protocol: Protocol, cell: Cell, out: Path, progress: bool = F
     from surrogate.export import write_surrogates
 
     folder = out / cell.folder
+    stored = load_stored(out, cell)
     config = protocol.dtwil_config(cell.task, cell.seed)
     source = _expert_source(cell.task)
     experts = list(datasets.load(source).trajectories)
@@ -131,10 +141,14 @@ def run_dtwil_cell(protocol: Protocol, cell: Cell, out: Path, progress: bool = F
         "surrogate_return_mean": float(np.mean(returns)) if returns else None,
         "best_dtw_mean": float(np.mean(finite)) if finite else None,
         "episode_lengths": [int(h["steps"]) for h in history],
+        "surrogate_sha256": content_hash(folder / SURROGATE_FILE),
         "wall_time_s": wall,
         "provenance": provenance(protocol, cell, cell_settings(protocol, cell),
                                  [data_record(source, out)], wall_s=wall, folder=folder),
     }
+    if stored is not None:  # a lost dataset made again: it must be the recorded one
+        accept_regenerated(protocol, out, cell, stored, payload)
+        return stored
     _write_result(folder / RESULT_FILE, payload)
     return payload
 
@@ -185,7 +199,8 @@ def execute_cell(protocol_path: str, cell: Cell, out: str, progress: bool = Fals
     t0 = time.time()
     try:
         with claim_cell(folder):
-            if (folder / RESULT_FILE).exists():  # finished by another call meanwhile
+            if (folder / RESULT_FILE).exists() and not (  # finished by another call
+                    cell.kind == "dtwil" and not (folder / SURROGATE_FILE).exists()):
                 return {"cell": cell, "status": "skipped", "wall_s": 0.0}
             record_code_version(folder, resumed=_has_checkpoint(cell, folder))
             if cell.kind == "dtwil":
@@ -430,8 +445,14 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
     if not dry_run or (out / PROTOCOL_COPY).exists():
         prepare_out(protocol, out)  # with an existing copy: only checks it
     finished = check_cells(protocol, out, cells)
+    lost = lost_surrogates(out, cells, finished)
+    for cell in lost:
+        finished.pop(cell)
     log("\n".join([plan_table(protocol, cells, finished, workers)]
-                  + running_cells(protocol, cells, out, finished)))
+                  + running_cells(protocol, cells, out, finished)
+                  + [f"runs again: {c.name}, finished but its {SURROGATE_FILE} is missing "
+                     "(an exported results tree holds none); the new file must be the one "
+                     "recorded" for c in lost]))
     statuses = {c: {"cell": c, "status": "skipped"} for c in finished}
     if dry_run:
         return [statuses.get(c, {"cell": c, "status": "planned"}) for c in cells]

@@ -1,0 +1,109 @@
+"""Surrogate datasets of finished DTWIL cells that an output folder no longer holds.
+
+An exported results tree (``acil reproduce --export``) keeps each DTWIL cell's ``result.json``
+and ``episodes.csv`` but never its ``surrogate.hdf5``; a grid resumed from such a tree (or from
+a folder whose datasets were deleted) still has learner cells that train on those surrogates.
+Such a DTWIL cell is run again from its seed, and the new file is accepted only when it is the
+one the finished cells describe:
+
+* its sha256 equals every sha256 recorded for it: in the DTWIL cell's own ``result.json``
+  (``surrogate_sha256``) and in the provenance of each finished learner cell that trained on it;
+* the new run's numbers (env steps, iterations, surrogate score and return, best DTW, episode
+  lengths) equal the stored ``result.json``'s.
+
+Otherwise the new file is kept beside it as ``surrogate.regenerated.hdf5`` and the cell fails
+with :class:`SurrogateMismatchError`, so that nothing trains on surrogates that differ from the
+ones the table reports.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from acgym.errors import ACILError
+from acil.protocol import Protocol
+from acil.reproduce.cells import RESULT_FILE, Cell, content_hash, plan
+
+#: A DTWIL cell's dataset, read by the learner cells on surrogate data.
+SURROGATE_FILE = "surrogate.hdf5"
+#: Where a regenerated dataset that differs from the recorded one is kept.
+MISMATCH_FILE = "surrogate.regenerated.hdf5"
+#: The numbers of a DTWIL ``result.json`` that a regenerated run must reproduce exactly.
+COMPARED_FIELDS = ("env_steps", "iterations", "n_surrogates", "surrogate_score",
+                   "surrogate_return_mean", "best_dtw_mean", "episode_lengths")
+
+
+class SurrogateMismatchError(ACILError):
+    """A regenerated surrogate dataset differs from the one the finished cells recorded."""
+
+
+def lost_surrogates(out: str | os.PathLike, cells: Sequence[Cell],
+                    finished: dict[Cell, dict]) -> list[Cell]:
+    """The finished DTWIL cells whose ``surrogate.hdf5`` is missing from ``out`` and that an
+    unfinished cell among ``cells`` reads (in ``cells``' order)."""
+    waiting = {c.needs() for c in cells if c not in finished} - {None}
+    return [c for c in cells if c.kind == "dtwil" and c in finished and c in waiting
+            and not (Path(out) / c.folder / SURROGATE_FILE).exists()]
+
+
+def recorded_hashes(protocol: Protocol, out: str | os.PathLike, cell: Cell) -> dict[str, str]:
+    """Every sha256 recorded for DTWIL ``cell``'s dataset: ``{where: sha256}``, where is the
+    recording cell's folder (its own ``result.json``, and each finished learner cell that
+    trained on it)."""
+    out = Path(out)
+    source = f"{cell.folder}/{SURROGATE_FILE}"
+    found = {}
+    own = _read(out / cell.folder / RESULT_FILE)
+    if own and own.get("surrogate_sha256"):
+        found[cell.folder] = own["surrogate_sha256"]
+    for other in plan(protocol):
+        if other.needs() != cell:
+            continue
+        stored = _read(out / other.folder / RESULT_FILE)
+        for record in ((stored or {}).get("provenance") or {}).get("data") or []:
+            if Path(record.get("source", "")).as_posix() == source and record.get("sha256"):
+                found[other.folder] = record["sha256"]
+    return found
+
+
+def accept_regenerated(protocol: Protocol, out: str | os.PathLike, cell: Cell,
+                       stored: dict[str, Any], payload: dict[str, Any]) -> str:
+    """Check the dataset a regenerated run of ``cell`` just wrote (``payload``: that run's
+    result) against the stored result ``stored`` and every recorded sha256; returns its sha256.
+
+    Raises:
+        SurrogateMismatchError: a number or a hash differs; the new file is then moved to
+            ``surrogate.regenerated.hdf5``, so that the cell's dataset stays missing.
+    """
+    folder = Path(out) / cell.folder
+    path = folder / SURROGATE_FILE
+    digest = content_hash(path)
+    numbers = [f"{k}: stored {_short(stored.get(k))}, now {_short(payload.get(k))}"
+               for k in COMPARED_FIELDS if k in stored and stored.get(k) != payload.get(k)]
+    hashes = [f"{where} recorded {sha[:12]}"
+              for where, sha in recorded_hashes(protocol, out, cell).items() if sha != digest]
+    if numbers or hashes:
+        os.replace(path, folder / MISMATCH_FILE)
+        raise SurrogateMismatchError(
+            f"{cell.name}: the regenerated surrogates are not the ones its results describe "
+            f"(new sha256 {digest[:12]}; {'; '.join((numbers + hashes)[:3])}); kept as "
+            f"{folder / MISMATCH_FILE}. The cells trained on the lost file cannot be extended "
+            "with this one: restore the original surrogate.hdf5, or rerun the DTWIL cell and "
+            "its dependents in a new --out folder")
+    return digest
+
+
+def _read(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _short(value: Any) -> str:
+    text = json.dumps(value, default=str)
+    return text if len(text) <= 40 else text[:37] + "..."
