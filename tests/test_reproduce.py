@@ -105,6 +105,7 @@ def test_a_tiny_grid_runs_end_to_end_with_provenance(grid):
                                                    "dtwil/M-B/seed0/surrogate.hdf5"]
     assert all(len(d["sha256"]) == 64 for d in prov["data"])
     assert prov["packages"]["torch"] and "commit" in prov["git"] and prov["wall_s"] > 0
+    assert prov["cpu"]["model"] and prov["cpu"]["torch_capability"]
     for record in (prov, dtwil["provenance"]):  # one start each, with the code it ran
         assert [set(v) for v in record["code_versions"]] == [{"commit", "dirty", "started"}]
         assert record["code_versions"][0]["commit"] == record["git"]["commit"]
@@ -377,3 +378,14 @@ def test_a_recorded_hash_that_differs_refuses_the_regenerated_file(grid, tmp_pat
     with pytest.raises(SurrogateMismatchError, match="runs/M-B/bc/surrogate/seed0 recorded"):
         accept_regenerated(protocol, tmp_path, cell, stored, dict(stored))
     assert (folder / "surrogate.regenerated.hdf5").exists()
+
+
+def test_a_mismatch_says_when_the_stored_run_was_made_on_another_processor():
+    from acil.reproduce.cells import cpu_record
+    from acil.reproduce.surrogates import _other_cpu
+
+    now = cpu_record()
+    assert _other_cpu({"provenance": {"cpu": now}}) == ""
+    other = {"model": "Some CPU", "torch_capability": "AVX2"}
+    assert "made on Some CPU, AVX2" in _other_cpu({"provenance": {"cpu": other}})
+    assert "a processor it does not record" in _other_cpu({"provenance": {}})

@@ -267,6 +267,24 @@ def record_code_version(folder: str | os.PathLike, resumed: bool = True
     return starts
 
 
+def cpu_record() -> dict[str, str]:
+    """``{"model": ..., "torch_capability": ...}``: the processor and the vector instruction
+    set torch's CPU kernels dispatch to (``"AVX512"``, ``"AVX2"``, ...). A run is the same bit
+    for bit on one machine; on a processor whose kernels round differently (another
+    instruction set, another BLAS path) the same cell gives other bits."""
+    import torch
+
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"model": model, "torch_capability": torch.backends.cpu.get_cpu_capability()}
+
+
 def provenance(protocol: Protocol, cell: Cell, settings: dict[str, Any],
                data: list[dict[str, str]], wall_s: float | None = None,
                folder: str | os.PathLike | None = None) -> dict[str, Any]:
@@ -277,7 +295,7 @@ def provenance(protocol: Protocol, cell: Cell, settings: dict[str, Any],
     device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu"
     record = {"protocol": protocol.version, "protocol_sha256": protocol.sha256,
               "cell": asdict(cell), "settings": settings, "git": git_commit(),
-              "packages": package_versions(), "device": device,
+              "packages": package_versions(), "device": device, "cpu": cpu_record(),
               "torch_threads": torch.get_num_threads(), "host": platform.node(),
               "data": data, "wall_s": wall_s}
     versions = None if folder is None else Path(folder) / CODE_VERSIONS_FILE

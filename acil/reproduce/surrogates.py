@@ -91,10 +91,25 @@ def accept_regenerated(protocol: Protocol, out: str | os.PathLike, cell: Cell,
         raise SurrogateMismatchError(
             f"{cell.name}: the regenerated surrogates are not the ones its results describe "
             f"(new sha256 {digest[:12]}; {'; '.join((numbers + hashes)[:3])}); kept as "
-            f"{folder / MISMATCH_FILE}. The cells trained on the lost file cannot be extended "
-            "with this one: restore the original surrogate.hdf5, or rerun the DTWIL cell and "
-            "its dependents in a new --out folder")
+            f"{folder / MISMATCH_FILE}{_other_cpu(stored)}. The cells trained on the lost "
+            "file cannot be extended with this one: restore the original surrogate.hdf5, or "
+            "remove the DTWIL cell's result.json and those of the finished cells that read "
+            "its surrogates, so that all of them run again")
     return digest
+
+
+def _other_cpu(stored: dict[str, Any]) -> str:
+    """A note when ``stored`` was made on another processor than this one (or on one it does
+    not record)."""
+    from acil.reproduce.cells import cpu_record
+
+    then, now = (stored.get("provenance") or {}).get("cpu"), cpu_record()
+    if then == now:
+        return ""
+    made_on = (f"{then['model']}, {then['torch_capability']}" if then
+               else "a processor it does not record")
+    return (f"; the stored run was made on {made_on}, this one on {now['model']}, "
+            f"{now['torch_capability']}: another processor can give other bits")
 
 
 def _read(path: Path) -> dict[str, Any] | None:
