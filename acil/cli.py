@@ -332,8 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "cells (without --run, nothing runs)")
     p.add_argument("--run", action="store_true", help="with --report or --export: run first")
     p.add_argument("--export", metavar="DIR", default=None, help="copy the finished cells' "
-                   "small files (result.json, learning curves, training logs, protocol) to DIR, "
-                   "e.g. results/table1 (without --run, nothing runs)")
+                   "small files (result.json, learning curves, training logs, DTWIL's "
+                   "surrogate datasets, protocol) to DIR, e.g. results/table1 (without --run, "
+                   "nothing runs)")
     p.add_argument("--manifest", default=None, metavar="FILE", help="with --export: list the "
                    "exported files in this results manifest, e.g. results/MANIFEST.json")
     p.add_argument("--docs", default="docs/results", help="folder of the report "

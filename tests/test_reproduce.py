@@ -254,9 +254,10 @@ def test_export_copies_only_the_small_files_and_the_report_reads_them(grid, tmp_
     written = export_cells(protocol, out, dest)
     names = {p.name for p in written}
     assert names == {"protocol.toml", "result.json", "evals.csv", "progress.csv",
-                     "episodes.csv"}
+                     "episodes.csv", "surrogate.hdf5"}
     assert not list(dest.rglob("*.zip")) and not list(dest.rglob("*.npz"))
-    assert not list(dest.rglob("*.hdf5"))
+    assert [p.relative_to(dest).as_posix() for p in dest.rglob("*.hdf5")] == [
+        "dtwil/M-B/seed0/surrogate.hdf5"]  # what the learners on surrogate data read
     assert export_cells(protocol, out, dest) == []  # unchanged files are not rewritten
     report = write_report(protocol, dest, docs=tmp_path / "docs", plots=False)
     assert report["done"] == 5
@@ -312,15 +313,15 @@ def test_the_progress_of_a_running_cell_comes_from_its_checkpoint(tmp_path):
 
 
 def _exported_without(grid, tmp_path, cell_folder: str) -> Path:
-    """The tiny grid exported (no datasets, as in a results tree) with one cell's result
-    removed, so that it must run again on the DTWIL surrogates the tree does not hold."""
+    """The tiny grid exported, its surrogates deleted and one cell's result removed, so that
+    the cell must run again on DTWIL surrogates the tree no longer holds."""
     from acil.reproduce.export import export_cells
 
     path, out, _ = grid
     dest = tmp_path / "exported"
     export_cells(load_protocol(str(path)), out, dest)
     (dest / cell_folder / "result.json").unlink()
-    assert not (dest / "dtwil/M-B/seed0/surrogate.hdf5").exists()
+    (dest / "dtwil/M-B/seed0/surrogate.hdf5").unlink()  # as in a tree exported without it
     return dest
 
 
@@ -389,3 +390,16 @@ def test_a_mismatch_says_when_the_stored_run_was_made_on_another_processor():
     other = {"model": "Some CPU", "torch_capability": "AVX2"}
     assert "made on Some CPU, AVX2" in _other_cpu({"provenance": {"cpu": other}})
     assert "a processor it does not record" in _other_cpu({"provenance": {}})
+
+
+def test_an_exported_tree_goes_on_with_its_surrogates(grid, tmp_path):
+    from acil.reproduce.export import export_cells
+
+    path, out, _ = grid
+    dest = tmp_path / "exported"
+    export_cells(load_protocol(str(path)), out, dest)
+    (dest / "runs/M-B/gaifo/surrogate/seed0/result.json").unlink()
+    statuses = reproduce(str(path), dest, log=lambda *_: None)
+    got = {s["cell"].name: s["status"] for s in statuses}
+    assert got["M+B DTWIL surrogates seed 0"] == "skipped"  # its dataset came with the tree
+    assert got["M+B gaifo/surrogate seed 0"] == "done"

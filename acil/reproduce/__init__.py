@@ -4,7 +4,7 @@
 * :mod:`~acil.reproduce.run`: planning, cost estimates, running the stages (local pool or
   Ray), resuming;
 * :mod:`~acil.reproduce.surrogates`: DTWIL surrogates an output folder lost (an exported
-  tree holds none), made again and checked against the recorded ones;
+  tree may lack them), made again and checked against the recorded ones;
 * :mod:`~acil.reproduce.export`: the small files of finished cells, for a results tree in git;
 * :mod:`~acil.reproduce.report`: ``table1.md`` / ``table1.csv`` and the learning curves;
 * :mod:`~acil.reproduce.paper`: the paper's numbers printed beside ours.

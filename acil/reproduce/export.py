@@ -4,8 +4,11 @@ Only what the report reads and what a reader checks it against: the protocol fil
 ``result.json``, its learning curve ``evals.csv``, for learner cells the training log
 ``progress.csv`` (the learner's own metrics, e.g. discriminator accuracy, learned reward and
 episode lengths: what the diagnosis of a failed cell reads; about 15 KB) and, for DTWIL cells,
-``episodes.csv`` (one row per alignment episode). Never models, checkpoints, replay buffers or
-datasets: their content hashes are in the provenance.
+``episodes.csv`` (one row per alignment episode) and the surrogate dataset ``surrogate.hdf5``
+(0.1-2 MB), which the learner cells on surrogate data read: run again on another processor, a
+DTWIL cell need not give the same file (:mod:`acil.reproduce.surrogates`), so a tree that is
+to be gone on from must carry it. Never models, checkpoints or replay buffers: their content
+hashes are in the provenance.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from acil.reproduce.cells import RESULT_FILE, load_stored, plan
 
 #: Files copied from a learner cell's folder and from a DTWIL cell's folder.
 LEARNER_FILES = (RESULT_FILE, "evals.csv", "progress.csv")
-DTWIL_FILES = (RESULT_FILE, "dtwil/episodes.csv")
+DTWIL_FILES = (RESULT_FILE, "dtwil/episodes.csv", "surrogate.hdf5")
 
 
 def export_cells(protocol: Protocol, out: str | os.PathLike, dest: str | os.PathLike

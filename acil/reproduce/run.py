@@ -450,9 +450,8 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
         finished.pop(cell)
     log("\n".join([plan_table(protocol, cells, finished, workers)]
                   + running_cells(protocol, cells, out, finished)
-                  + [f"runs again: {c.name}, finished but its {SURROGATE_FILE} is missing "
-                     "(an exported results tree holds none); the new file must be the one "
-                     "recorded" for c in lost]))
+                  + [f"runs again: {c.name}, finished but its {SURROGATE_FILE} is missing; "
+                     "the new file must be the one recorded" for c in lost]))
     statuses = {c: {"cell": c, "status": "skipped"} for c in finished}
     if dry_run:
         return [statuses.get(c, {"cell": c, "status": "planned"}) for c in cells]

@@ -1,8 +1,8 @@
 """Surrogate datasets of finished DTWIL cells that an output folder no longer holds.
 
-An exported results tree (``acil reproduce --export``) keeps each DTWIL cell's ``result.json``
-and ``episodes.csv`` but never its ``surrogate.hdf5``; a grid resumed from such a tree (or from
-a folder whose datasets were deleted) still has learner cells that train on those surrogates.
+An exported results tree (``acil reproduce --export``) carries each DTWIL cell's
+``surrogate.hdf5``, but a folder can lose it (deleted, or exported before datasets were part of
+an export), and a grid resumed from it still has learner cells that train on those surrogates.
 Such a DTWIL cell is run again from its seed, and the new file is accepted only when it is the
 one the finished cells describe:
 
