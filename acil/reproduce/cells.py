@@ -33,6 +33,8 @@ from acgym.errors import ACILError
 from acil.protocol import Protocol
 
 RESULT_FILE = "result.json"
+#: A DTWIL cell's surrogate dataset, which the learner cells on surrogate data read.
+SURROGATE_FILE = "surrogate.hdf5"
 #: Packages whose versions a cell records.
 PROVENANCE_PACKAGES = ("numpy", "torch", "gymnasium", "gymnasium_robotics", "mujoco",
                        "robosuite", "stable_baselines3", "numba", "h5py", "minari")
@@ -164,7 +166,7 @@ def compare_config(protocol: Protocol, cell: Cell, out: str | os.PathLike):
     ev = protocol.evaluation(cell.task)
     surrogates = {}
     if cell.data == "surrogate":
-        surrogates = {cell.task: str(Path(out) / cell.needs().folder / "surrogate.hdf5")}
+        surrogates = {cell.task: str(Path(out) / cell.needs().folder / SURROGATE_FILE)}
     settings = protocol.learner_settings(cell.method)
     generator = settings.get("gen_algo", "ppo")
     return CompareConfig(

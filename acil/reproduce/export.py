@@ -18,11 +18,11 @@ import shutil
 from pathlib import Path
 
 from acil.protocol import Protocol
-from acil.reproduce.cells import RESULT_FILE, load_stored, plan
+from acil.reproduce.cells import RESULT_FILE, SURROGATE_FILE, load_stored, plan
 
 #: Files copied from a learner cell's folder and from a DTWIL cell's folder.
 LEARNER_FILES = (RESULT_FILE, "evals.csv", "progress.csv")
-DTWIL_FILES = (RESULT_FILE, "dtwil/episodes.csv", "surrogate.hdf5")
+DTWIL_FILES = (RESULT_FILE, "dtwil/episodes.csv", SURROGATE_FILE)
 
 
 def export_cells(protocol: Protocol, out: str | os.PathLike, dest: str | os.PathLike

@@ -25,6 +25,7 @@ from acil.claims import CellBusyError, claim_cell, live_claim
 from acil.protocol import Protocol, check_held_out, load_protocol
 from acil.reproduce.cells import (
     RESULT_FILE,
+    SURROGATE_FILE,
     Cell,
     ProtocolMismatchError,
     cell_settings,
@@ -37,7 +38,7 @@ from acil.reproduce.cells import (
     provenance,
     record_code_version,
 )
-from acil.reproduce.surrogates import SURROGATE_FILE, accept_regenerated, lost_surrogates
+from acil.reproduce.surrogates import accept_regenerated, lost_surrogates
 
 PROTOCOL_COPY = "protocol.toml"
 BACKENDS = ("local", "ray")

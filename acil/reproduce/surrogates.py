@@ -26,10 +26,8 @@ from typing import Any
 
 from acgym.errors import ACILError
 from acil.protocol import Protocol
-from acil.reproduce.cells import RESULT_FILE, Cell, content_hash, plan
+from acil.reproduce.cells import SURROGATE_FILE, Cell, cpu_record, load_stored, plan
 
-#: A DTWIL cell's dataset, read by the learner cells on surrogate data.
-SURROGATE_FILE = "surrogate.hdf5"
 #: Where a regenerated dataset that differs from the recorded one is kept.
 MISMATCH_FILE = "surrogate.regenerated.hdf5"
 #: The numbers of a DTWIL ``result.json`` that a regenerated run must reproduce exactly.
@@ -54,16 +52,15 @@ def recorded_hashes(protocol: Protocol, out: str | os.PathLike, cell: Cell) -> d
     """Every sha256 recorded for DTWIL ``cell``'s dataset: ``{where: sha256}``, where is the
     recording cell's folder (its own ``result.json``, and each finished learner cell that
     trained on it)."""
-    out = Path(out)
     source = f"{cell.folder}/{SURROGATE_FILE}"
     found = {}
-    own = _read(out / cell.folder / RESULT_FILE)
+    own = load_stored(out, cell)
     if own and own.get("surrogate_sha256"):
         found[cell.folder] = own["surrogate_sha256"]
     for other in plan(protocol):
         if other.needs() != cell:
             continue
-        stored = _read(out / other.folder / RESULT_FILE)
+        stored = load_stored(out, other)
         for record in ((stored or {}).get("provenance") or {}).get("data") or []:
             if Path(record.get("source", "")).as_posix() == source and record.get("sha256"):
                 found[other.folder] = record["sha256"]
@@ -73,7 +70,8 @@ def recorded_hashes(protocol: Protocol, out: str | os.PathLike, cell: Cell) -> d
 def accept_regenerated(protocol: Protocol, out: str | os.PathLike, cell: Cell,
                        stored: dict[str, Any], payload: dict[str, Any]) -> str:
     """Check the dataset a regenerated run of ``cell`` just wrote (``payload``: that run's
-    result) against the stored result ``stored`` and every recorded sha256; returns its sha256.
+    result, with the new file's ``surrogate_sha256``) against the stored result ``stored`` and
+    every recorded sha256; returns the new sha256.
 
     Raises:
         SurrogateMismatchError: a number or a hash differs; the new file is then moved to
@@ -81,7 +79,7 @@ def accept_regenerated(protocol: Protocol, out: str | os.PathLike, cell: Cell,
     """
     folder = Path(out) / cell.folder
     path = folder / SURROGATE_FILE
-    digest = content_hash(path)
+    digest = payload["surrogate_sha256"]
     numbers = [f"{k}: stored {_short(stored.get(k))}, now {_short(payload.get(k))}"
                for k in COMPARED_FIELDS if k in stored and stored.get(k) != payload.get(k)]
     hashes = [f"{where} recorded {sha[:12]}"
@@ -101,8 +99,6 @@ def accept_regenerated(protocol: Protocol, out: str | os.PathLike, cell: Cell,
 def _other_cpu(stored: dict[str, Any]) -> str:
     """A note when ``stored`` was made on another processor than this one (or on one it does
     not record)."""
-    from acil.reproduce.cells import cpu_record
-
     then, now = (stored.get("provenance") or {}).get("cpu"), cpu_record()
     if then == now:
         return ""
@@ -110,13 +106,6 @@ def _other_cpu(stored: dict[str, Any]) -> str:
                else "a processor it does not record")
     return (f"; the stored run was made on {made_on}, this one on {now['model']}, "
             f"{now['torch_capability']}: another processor can give other bits")
-
-
-def _read(path: Path) -> dict[str, Any] | None:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
 
 
 def _short(value: Any) -> str:
