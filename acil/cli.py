@@ -159,8 +159,14 @@ def _cmd_reproduce(args) -> int:
     code = 0
     if not (args.report or args.export) or args.run:
         only = [item for value in args.only or () for item in value.split(",") if item]
+        limit = None
+        if args.time_limit is not None:
+            from acil.reproduce.window import parse_duration
+
+            limit = parse_duration(args.time_limit)
         statuses = reproduce(protocol, args.out, only=only or None, workers=args.workers,
-                             backend=args.backend, address=args.address, dry_run=args.plan)
+                             backend=args.backend, address=args.address, dry_run=args.plan,
+                             time_limit=limit)
         code = main_exit_code(statuses) if not args.plan else 0
     if args.export:
         from acil.reproduce.export import export_cells
@@ -328,6 +334,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a "
                    "local Ray or join RAY_ADDRESS)")
     p.add_argument("--plan", action="store_true", help="only show the plan and its cost")
+    p.add_argument("--time-limit", metavar="DURATION", default=None, help="start a cell only "
+                   "while its expected wall clock fits in what is left of DURATION (e.g. 150m, "
+                   "2.5h, 2h30m), deferring the rest to a later call: for a machine or batch "
+                   "job that ends at a known time; with --plan, list the cells that would start")
     p.add_argument("--report", action="store_true", help="render the tables from the stored "
                    "cells (without --run, nothing runs)")
     p.add_argument("--run", action="store_true", help="with --report or --export: run first")

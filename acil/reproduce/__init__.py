@@ -3,6 +3,7 @@
 * :mod:`~acil.reproduce.cells`: the cells of a grid, their folders, settings and provenance;
 * :mod:`~acil.reproduce.run`: planning, cost estimates, running the stages (local pool or
   Ray), resuming;
+* :mod:`~acil.reproduce.window`: a time limit for one call, starting only the cells that fit;
 * :mod:`~acil.reproduce.surrogates`: DTWIL surrogates an output folder lost (an exported
   tree may lack them), made again and checked against the recorded ones;
 * :mod:`~acil.reproduce.export`: the small files of finished cells, for a results tree in git;

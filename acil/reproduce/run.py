@@ -39,6 +39,7 @@ from acil.reproduce.cells import (
     record_code_version,
 )
 from acil.reproduce.surrogates import accept_regenerated, lost_surrogates
+from acil.reproduce.window import simulate
 
 PROTOCOL_COPY = "protocol.toml"
 BACKENDS = ("local", "ray")
@@ -267,10 +268,11 @@ def format_minutes(minutes: float | None) -> str:
     return f"{int(minutes // 60)} h {minutes % 60:.0f} min"
 
 
-def cell_progress(protocol: Protocol, cell: Cell, folder: Path) -> str:
-    """How far an unfinished cell got by its last checkpoint: ``"34,261 of 50,000 env steps"``
-    (DTWIL: its alignment episodes so far; a learner: its checkpoint's timestep), or
-    ``"no checkpoint yet"``."""
+def checkpoint_progress(protocol: Protocol, cell: Cell,
+                        folder: Path) -> tuple[int, int, str] | None:
+    """``(done, budget, unit)`` of an unfinished cell by its last checkpoint (DTWIL: the env
+    steps of its alignment episodes so far; a learner: its checkpoint's timestep, in gradient
+    steps for BC), or None without a checkpoint."""
     from acil.compare.execute import CALLBACK_STATE
 
     if cell.kind == "dtwil":
@@ -280,13 +282,35 @@ def cell_progress(protocol: Protocol, cell: Cell, folder: Path) -> str:
 
             with open(episodes, newline="") as f:
                 steps = sum(int(row["steps"]) for row in csv.DictReader(f))
-            return f"{steps:,} of {protocol.env_steps:,} env steps"
+            return steps, protocol.env_steps, "env steps"
     elif (folder / CALLBACK_STATE).exists():
         state = json.loads((folder / CALLBACK_STATE).read_text())
         unit, budget = (("gradient steps", protocol.bc_batches) if cell.method == "bc"
                         else ("env steps", protocol.env_steps))
-        return f"{int(state['num_timesteps']):,} of {budget:,} {unit}"
-    return "no checkpoint yet"
+        return int(state["num_timesteps"]), budget, unit
+    return None
+
+
+def cell_progress(protocol: Protocol, cell: Cell, folder: Path) -> str:
+    """How far an unfinished cell got by its last checkpoint: ``"34,261 of 50,000 env steps"``,
+    or ``"no checkpoint yet"``."""
+    progress = checkpoint_progress(protocol, cell, folder)
+    if progress is None:
+        return "no checkpoint yet"
+    done, budget, unit = progress
+    return f"{done:,} of {budget:,} {unit}"
+
+
+def remaining_minutes(protocol: Protocol, cell: Cell, out: Path,
+                      finished: dict[Cell, dict]) -> float | None:
+    """The expected wall clock still ahead of an unfinished cell: its estimate
+    (:func:`estimate_minutes`) times the share of its budget its checkpoint has not done."""
+    minutes = estimate_minutes(protocol, cell, finished)
+    progress = checkpoint_progress(protocol, cell, out / cell.folder)
+    if minutes is None or progress is None:
+        return minutes
+    done, budget, _ = progress
+    return minutes * max(0.0, 1.0 - done / budget)
 
 
 def running_cells(protocol: Protocol, cells: Sequence[Cell], out: Path,
@@ -331,16 +355,44 @@ def plan_table(protocol: Protocol, cells: Sequence[Cell], finished: dict[Cell, d
     return "\n".join(lines)
 
 
+def window_plan(protocol: Protocol, cells: Sequence[Cell], out: Path,
+                finished: dict[Cell, dict], workers: int, time_limit: float) -> list[str]:
+    """The plan's lines for a time limit: the cells a call would start within ``time_limit``
+    minutes if each took its estimate (:func:`~acil.reproduce.window.simulate`). A cell another
+    process runs now is left to it, and what reads it waits beyond this call."""
+    unfinished = [c for c in cells if c not in finished]
+    busy = {c for c in unfinished if live_claim(out / c.folder) is not None}
+    pending = [c for c in unfinished if c not in busy]
+    minutes = {c: remaining_minutes(protocol, c, out, finished) for c in pending}
+    started, deferred = simulate(pending, minutes, Cell.needs, set(finished), workers,
+                                 time_limit)
+    core = sum(minutes[c] for c in started)
+    lines = [f"within a time limit of {format_minutes(time_limit)} on {workers} worker(s): "
+             f"{len(started)} of {len(unfinished)} unfinished cell(s) start (about "
+             f"{format_minutes(core)} of one core); {len(deferred)} deferred to a later call"
+             + (f"; {len(busy)} running in another process" if busy else "")]
+    lines += [f"  starts: {c.name} ({format_minutes(minutes[c])})" for c in started]
+    return lines
+
+
 # ---------------------------------------------------------------------- the grid
 class _Scheduler:
     """Hands out cells in plan order to free workers: a cell whose input (its DTWIL cell) is
-    still running waits, one whose input failed is blocked."""
+    still running waits, one whose input failed is blocked. ``deferral(cell)`` says why a
+    ready cell may not start now (it does not fit the time left, :mod:`~acil.reproduce.window`)
+    or None; such a cell is deferred, with every cell that reads it, and reported to
+    ``on_defer(cell, why)``."""
 
-    def __init__(self, cells: list[Cell], finished: dict[Cell, dict]):
+    def __init__(self, cells: list[Cell], finished: dict[Cell, dict],
+                 deferral: Callable[[Cell], str | None] | None = None,
+                 on_defer: Callable[[Cell, str], None] | None = None):
         self.pending = [c for c in cells if c not in finished]
         self.finished = set(finished)
         self.failed: set[Cell] = set()
         self.running: set[Cell] = set()
+        self.deferred: set[Cell] = set()
+        self._deferral = deferral
+        self._on_defer = on_defer
 
     def blocked(self) -> list[Cell]:
         """Pending cells whose input failed (removed from the queue)."""
@@ -348,10 +400,22 @@ class _Scheduler:
         self.pending = [c for c in self.pending if c not in out]
         return out
 
+    def _defer(self, cell: Cell, why: str) -> None:
+        self.pending.remove(cell)
+        self.deferred.add(cell)
+        if self._on_defer is not None:
+            self._on_defer(cell, why)
+
     def next_ready(self) -> Cell | None:
-        for cell in self.pending:
+        for cell in list(self.pending):
             need = cell.needs()
-            if need is None or need in self.finished:
+            if need in self.deferred:
+                self._defer(cell, f"needs {need.name}, which was deferred")
+            elif need is None or need in self.finished:
+                why = None if self._deferral is None else self._deferral(cell)
+                if why is not None:
+                    self._defer(cell, why)
+                    continue
                 self.pending.remove(cell)
                 self.running.add(cell)
                 return cell
@@ -414,8 +478,14 @@ def _run_ray(protocol: Protocol, scheduler: _Scheduler, out: Path, address: str 
 
 def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] | None = None,
               workers: int = 1, backend: str = "local", address: str | None = None,
-              dry_run: bool = False, log: Callable[[str], None] = print) -> list[dict]:
+              dry_run: bool = False, time_limit: float | None = None,
+              log: Callable[[str], None] = print) -> list[dict]:
     """Run every unfinished cell of ``protocol`` (or those ``only`` selects) into ``out``.
+
+    With ``time_limit`` (minutes from the call's start), a cell starts only while its expected
+    remaining wall clock fits in the time left (:mod:`~acil.reproduce.window`); the others are
+    ``deferred`` to a later call, with the cells that read them. With ``dry_run``, the plan
+    also lists the cells that would start.
 
     Everything that can be checked is checked before any cell runs: the protocol, the output
     folder's protocol, every finished cell's provenance, the held-out starts against the demos'
@@ -423,15 +493,18 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
 
     Returns:
         One status dict per cell in plan order (``status``: ``done``, ``skipped``,
-        ``failed`` or ``blocked``).
+        ``failed``, ``blocked`` or ``deferred``).
 
     Raises:
         ProtocolError, ProtocolMismatchError, ACILError: bad input, before any work.
     """
     import acgym.datasets as datasets
 
+    t_call = time.time()
     if isinstance(protocol, str):
         protocol = load_protocol(protocol)
+    if time_limit is not None and not float(time_limit) > 0:
+        raise ACILError(f"time_limit must be positive minutes, got {time_limit}")
     if backend not in BACKENDS:
         raise ACILError(f"unknown backend {backend!r}; use {' or '.join(BACKENDS)}")
     if int(workers) < 1:
@@ -449,10 +522,13 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
     lost = lost_surrogates(out, cells, finished)
     for cell in lost:
         finished.pop(cell)
-    log("\n".join([plan_table(protocol, cells, finished, workers)]
-                  + running_cells(protocol, cells, out, finished)
-                  + [f"runs again: {c.name}, finished but its {SURROGATE_FILE} is missing; "
-                     "the new file must be the one recorded" for c in lost]))
+    lines = ([plan_table(protocol, cells, finished, workers)]
+             + running_cells(protocol, cells, out, finished)
+             + [f"runs again: {c.name}, finished but its {SURROGATE_FILE} is missing; "
+                "the new file must be the one recorded" for c in lost])
+    if time_limit is not None:
+        lines += window_plan(protocol, cells, out, finished, workers, time_limit)
+    log("\n".join(lines))
     statuses = {c: {"cell": c, "status": "skipped"} for c in finished}
     if dry_run:
         return [statuses.get(c, {"cell": c, "status": "planned"}) for c in cells]
@@ -477,7 +553,24 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
             line += f"\n    {status.get('error')}"
         log(line)
 
-    scheduler = _Scheduler(cells, finished)
+    def deferral(cell: Cell) -> str | None:
+        if time_limit is None:
+            return None
+        left = time_limit - (time.time() - t_call) / 60
+        expected = remaining_minutes(protocol, cell, out, finished)
+        if expected is None:
+            return f"its cost is unknown, {format_minutes(max(left, 0))} left of the time limit"
+        if expected > left:
+            return (f"expected {format_minutes(expected)}, {format_minutes(max(left, 0))} left "
+                    "of the time limit")
+        return None
+
+    def defer(cell: Cell, why: str) -> None:
+        statuses[cell] = {"cell": cell, "status": "deferred", "error": why}
+        remaining.pop(cell, None)
+        log(f"deferred: {cell.name} ({why})")
+
+    scheduler = _Scheduler(cells, finished, deferral=deferral, on_defer=defer)
 
     def on_cell(status: dict) -> None:
         scheduler.done(status["cell"], status["status"] in ("done", "skipped"))
@@ -503,5 +596,6 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
 
 
 def main_exit_code(statuses: list[dict]) -> int:
-    """0 when every cell finished (now or before), else 1."""
+    """0 when every cell finished (now or before), else 1 (a cell failed, was blocked or was
+    deferred)."""
     return 0 if all(s["status"] in ("done", "skipped") for s in statuses) else 1

@@ -1,0 +1,124 @@
+"""acil reproduce --time-limit: durations, the scheduling rule played forward on estimates, and a
+grid call that starts only what fits and defers the rest with what reads it."""
+
+from __future__ import annotations
+
+import pytest
+from test_reproduce import TINY
+
+from acgym.errors import ACILError
+from acil.protocol import load_protocol
+from acil.reproduce import Cell, reproduce
+from acil.reproduce import run as run_module
+from acil.reproduce.window import parse_duration, simulate
+
+
+@pytest.mark.parametrize("text,minutes", [("150", 150.0), ("150m", 150.0), ("2.5h", 150.0),
+                                          ("2h30m", 150.0), ("90s", 1.5), ("1h 5min", 65.0)])
+def test_durations(text, minutes):
+    assert parse_duration(text) == pytest.approx(minutes)
+
+
+@pytest.mark.parametrize("text", ["", "soon", "2x", "h", "-5", "0m", "2h30"])
+def test_bad_durations_are_refused_with_the_fix(text):
+    with pytest.raises(ACILError, match="--time-limit"):
+        parse_duration(text)
+
+
+def test_the_rule_played_forward_starts_what_fits_and_defers_what_reads_a_deferred_cell():
+    """Two workers, 100 minutes: A (60) and C (50) start at once; B reads A and waits for it,
+    then fits (60 + 30); D (70) no longer fits when a worker frees at 50; E's cost is unknown;
+    F reads D."""
+    needs = {"B": "A", "F": "D"}
+    minutes = {"A": 60.0, "B": 30.0, "C": 50.0, "D": 70.0, "E": None, "F": 1.0}
+    started, deferred = simulate(list("ABCDEF"), minutes, needs.get, set(), 2, 100.0)
+    assert started == ["A", "B", "C"] and deferred == ["D", "E", "F"]
+    # B's input already finished before the call: it starts at once, so D fits beside it
+    started, deferred = simulate(list("BCD"), minutes, needs.get, {"A"}, 2, 100.0)
+    assert started == ["B", "C", "D"] and deferred == []
+    # one worker: everything in plan order, as long as it fits
+    started, deferred = simulate(list("ACD"), minutes, needs.get, set(), 1, 115.0)
+    assert started == ["A", "C"] and deferred == ["D"]
+
+
+def test_the_time_left_of_a_cell_counts_its_checkpoint(tmp_path):
+    p = load_protocol("table1")
+    dtwil = Cell("dtwil", "M+B", 0)
+    assert run_module.remaining_minutes(p, dtwil, tmp_path, {}) == 90  # acil/costs.toml
+    episodes = tmp_path / dtwil.folder / "dtwil" / "episodes.csv"
+    episodes.parent.mkdir(parents=True)
+    episodes.write_text("iteration,expert,steps\n0,0,20000\n1,1,5000\n")
+    assert run_module.remaining_minutes(p, dtwil, tmp_path, {}) == pytest.approx(45)
+    wipe = Cell("learner", "W+B", 0, "gail", "original")
+    assert run_module.remaining_minutes(p, wipe, tmp_path, {}) is None
+
+
+def _tiny(tmp_path, monkeypatch):
+    """The tiny grid with DTWIL expected to take 90 minutes and every learner one minute; no
+    cell really runs (each start is recorded)."""
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    monkeypatch.setattr(run_module, "estimate_minutes",
+                        lambda protocol, cell, finished: 90.0 if cell.kind == "dtwil" else 1.0)
+    ran: list[str] = []
+
+    def fake_execute(protocol_path, cell, out, progress=False):
+        ran.append(cell.name)
+        return {"cell": cell, "status": "done", "wall_s": 0.0}
+
+    monkeypatch.setattr(run_module, "execute_cell", fake_execute)
+    return path, ran
+
+
+def test_a_call_starts_only_what_fits_and_defers_the_rest(tmp_path, monkeypatch):
+    path, ran = _tiny(tmp_path, monkeypatch)
+    lines: list[str] = []
+    statuses = {s["cell"].name: s for s in reproduce(str(path), tmp_path / "out",
+                                                      time_limit=30, log=lines.append)}
+    assert ran == ["M+B bc/original seed 0", "M+B gaifo/original seed 0"]
+    dtwil = statuses["M+B DTWIL surrogates seed 0"]
+    assert dtwil["status"] == "deferred"
+    assert dtwil["error"].startswith("expected 1 h 30 min, ") and "left of the time limit" in \
+        dtwil["error"]
+    for name in ("M+B bc/surrogate seed 0", "M+B gaifo/surrogate seed 0"):
+        assert statuses[name] == {"cell": statuses[name]["cell"], "status": "deferred",
+                                  "error": "needs M+B DTWIL surrogates seed 0, which was "
+                                           "deferred"}
+    assert any(line.startswith("deferred: M+B DTWIL surrogates seed 0 (expected 1 h 30 min")
+               for line in lines)
+    assert run_module.main_exit_code(list(statuses.values())) == 1
+    assert not (tmp_path / "out/dtwil/M-B/seed0/result.json").exists()
+
+
+def test_a_long_enough_limit_runs_everything(tmp_path, monkeypatch):
+    path, ran = _tiny(tmp_path, monkeypatch)
+    statuses = reproduce(str(path), tmp_path / "out", time_limit=120, log=lambda *_: None)
+    assert [s["status"] for s in statuses] == ["done"] * 5 and len(ran) == 5
+    assert ran[0] == "M+B DTWIL surrogates seed 0"
+
+
+def test_the_plan_lists_what_would_start(tmp_path, monkeypatch, capsys):
+    from acil.cli import main
+
+    path, ran = _tiny(tmp_path, monkeypatch)
+    assert main(["reproduce", str(path), "--out", str(tmp_path / "out"), "--plan",
+                 "--workers", "2", "--time-limit", "30m"]) == 0
+    out = capsys.readouterr().out
+    assert ran == [] and not (tmp_path / "out").exists()
+    assert ("within a time limit of 30 min on 2 worker(s): 2 of 5 unfinished cell(s) start "
+            "(about 2 min of one core); 3 deferred to a later call") in out
+    assert "  starts: M+B bc/original seed 0 (1 min)" in out
+    assert "  starts: M+B gaifo/original seed 0 (1 min)" in out
+
+
+def test_a_bad_time_limit_is_one_line_with_exit_2(tmp_path, capsys):
+    from acil.cli import main
+
+    assert main(["reproduce", "smoke", "--out", str(tmp_path / "o"), "--time-limit",
+                 "soon"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--time-limit 'soon' is not a duration" in err
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(ACILError, match="time_limit must be positive"):
+        reproduce("smoke", tmp_path / "o", time_limit=0, log=lambda *_: None)
+
