@@ -326,8 +326,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("protocol", help="a shipped protocol (table1, smoke) or a .toml file")
     p.add_argument("--out", required=True, help="output folder (resumed)")
     p.add_argument("--only", action="append", metavar="NAMES", help="comma list of tasks, "
-                   "methods, data kinds or 'dtwil' selecting cells (repeatable), e.g. --only "
-                   "H+M,bc")
+                   "methods, data kinds, seeds (seed0) or 'dtwil' selecting cells "
+                   "(repeatable), e.g. --only H+M,bc or --only seed0")
     p.add_argument("--workers", type=int, default=1, help="cells run at once (local "
                    "processes or Ray tasks), one torch thread each")
     p.add_argument("--backend", choices=["local", "ray"], default="local")

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from acgym.errors import ACILError
 from acil.protocol import load_protocol, tomllib
 from acil.reproduce import Cell, ProtocolMismatchError, estimate_minutes, plan, reproduce
 from acil.reproduce import run as run_module
@@ -66,6 +67,12 @@ def test_table1_plan_is_breadth_first_and_filters():
     assert all(c.task == "H+M" for c in only) and len(only) == 9
     assert {c.kind for c in plan(p, ["dtwil"])} == {"dtwil"}
     assert not [c for c in plan(p, ["original"]) if c.kind == "dtwil"]
+    first_seed = plan(p, ["seed0"])
+    assert first_seed == [c for c in cells if c.seed == 0] and len(first_seed) == 168
+    assert [c.name for c in plan(p, ["HC+B", "seed1", "dtwil"])] == [
+        "HC+B DTWIL surrogates seed 1"]
+    with pytest.raises(ACILError, match="has seeds seed0, seed1, seed2"):
+        plan(p, ["seed7"])
 
 
 def test_estimates_come_from_the_records_or_finished_cells():
@@ -205,7 +212,7 @@ def test_cli_errors_are_one_line_with_exit_2(capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "shipped protocols" in err
     assert main(["reproduce", "smoke", "--out", str(tmp_path), "--only", "Q+Z"]) == 2
-    assert "not a task, method or data kind" in capsys.readouterr().err
+    assert "not a task, method, data kind or seed" in capsys.readouterr().err
     assert main(["reproduce", "smoke", "--out", str(tmp_path), "--workers", "0"]) == 2
 
 

@@ -23,6 +23,7 @@ import importlib
 import json
 import os
 import platform
+import re
 import subprocess
 import time
 from dataclasses import asdict, dataclass
@@ -104,20 +105,27 @@ def plan(protocol: Protocol, only: list[str] | None = None) -> list[Cell]:
     task's row of the tables fills in before the next task's.
 
     Args:
-        only: task labels or ids, method names, data kinds or ``dtwil``; a cell is kept when
-            every *kind* of filter given matches it (``["H+M", "bc"]``: BC on H+M, both data
-            kinds, with the DTWIL cells that BC on the surrogates needs).
+        only: task labels or ids, method names, data kinds, seeds (``seed0``) or ``dtwil``; a
+            cell is kept when every *kind* of filter given matches it (``["H+M", "bc"]``: BC on
+            H+M, both data kinds, with the DTWIL cells that BC on the surrogates needs;
+            ``["seed0"]``: the protocol's first seed only).
 
     Raises:
-        ACILError: a filter that names no task, method, data kind or ``dtwil``.
+        ACILError: a filter that names no task, method, data kind, seed of the protocol or
+            ``dtwil``.
     """
     import acgym
     from acgym.errors import UnknownTaskError
 
-    tasks, methods, kinds, dtwil_only = set(), set(), set(), False
+    tasks, methods, kinds, seeds, dtwil_only = set(), set(), set(), set(), False
     for item in only or []:
         if item == "dtwil":
             dtwil_only = True
+        elif re.fullmatch(r"seed\d+", item):
+            if int(item[4:]) not in protocol.seeds:
+                raise ACILError(f"--only {item!r}: protocol {protocol.version} has seeds "
+                                f"{', '.join(f'seed{s}' for s in protocol.seeds)}")
+            seeds.add(int(item[4:]))
         elif item in protocol.methods:
             methods.add(item)
         elif item in protocol.data:
@@ -127,10 +135,10 @@ def plan(protocol: Protocol, only: list[str] | None = None) -> list[Cell]:
                 label = acgym.get_task(item).label
             except UnknownTaskError:
                 raise ACILError(
-                    f"--only {item!r} is not a task, method or data kind of protocol "
+                    f"--only {item!r} is not a task, method, data kind or seed of protocol "
                     f"{protocol.version} (tasks: {', '.join(protocol.tasks)}; methods: "
-                    f"{', '.join(protocol.methods)}; data: {', '.join(protocol.data)}; or "
-                    "dtwil)") from None
+                    f"{', '.join(protocol.methods)}; data: {', '.join(protocol.data)}; seeds: "
+                    f"{', '.join(f'seed{s}' for s in protocol.seeds)}; or dtwil)") from None
             if label not in protocol.tasks:
                 raise ACILError(f"--only {item!r}: task {label} is not in protocol "
                                 f"{protocol.version} ({', '.join(protocol.tasks)})")
@@ -139,12 +147,13 @@ def plan(protocol: Protocol, only: list[str] | None = None) -> list[Cell]:
                      for m in protocol.methods for d in protocol.data
                      for s in protocol.seeds for t in protocol.tasks
                      if (not tasks or t in tasks) and (not methods or m in methods)
-                     and (not kinds or d in kinds)]
+                     and (not kinds or d in kinds) and (not seeds or s in seeds)]
     if dtwil_only and not methods and not kinds:
         learner_cells = []
     needed = {c.needs() for c in learner_cells} - {None}
     dtwil_cells = [Cell("dtwil", t, s) for s in protocol.seeds for t in protocol.tasks
                    if protocol.needs_surrogates and (not tasks or t in tasks)
+                   and (not seeds or s in seeds)
                    and (dtwil_only or Cell("dtwil", t, s) in needed)]
     order = {stage: i for i, stage in enumerate(STAGES)}
 
