@@ -309,6 +309,9 @@ def test_the_progress_of_a_running_cell_comes_from_its_checkpoint(tmp_path):
     episodes.parent.mkdir(parents=True)
     episodes.write_text("iteration,expert,steps\n0,0,136\n1,1,1000\n")
     assert run_module.cell_progress(p, dtwil, tmp_path / dtwil.folder) == \
+        "no checkpoint yet"  # an exported cell's log, with nothing to resume
+    (episodes.parent / "state.json").write_text("{}")
+    assert run_module.cell_progress(p, dtwil, tmp_path / dtwil.folder) == \
         "1,136 of 50,000 env steps"
     for cell, step in ((bc, 2000), (gail, 20480)):
         (tmp_path / cell.folder).mkdir(parents=True)

@@ -48,6 +48,8 @@ def test_the_time_left_of_a_cell_counts_its_checkpoint(tmp_path):
     episodes = tmp_path / dtwil.folder / "dtwil" / "episodes.csv"
     episodes.parent.mkdir(parents=True)
     episodes.write_text("iteration,expert,steps\n0,0,20000\n1,1,5000\n")
+    assert run_module.remaining_minutes(p, dtwil, tmp_path, {}) == 90  # no checkpoint: a log
+    (episodes.parent / "state.json").write_text("{}")
     assert run_module.remaining_minutes(p, dtwil, tmp_path, {}) == pytest.approx(45)
     wipe = Cell("learner", "W+B", 0, "gail", "original")
     assert run_module.remaining_minutes(p, wipe, tmp_path, {}) is None
@@ -109,6 +111,9 @@ def test_the_plan_lists_what_would_start(tmp_path, monkeypatch, capsys):
             "(about 2 min of one core); 3 deferred to a later call") in out
     assert "  starts: M+B bc/original seed 0 (1 min)" in out
     assert "  starts: M+B gaifo/original seed 0 (1 min)" in out
+    assert ("longer than the whole limit, so no call of it finishes them unless their "
+            "checkpoints outlive the machine: 1 cell(s): M+B DTWIL surrogates seed 0 "
+            "(1 h 30 min)") in out
 
 
 def test_a_bad_time_limit_is_one_line_with_exit_2(tmp_path, capsys):

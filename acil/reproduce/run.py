@@ -272,12 +272,13 @@ def checkpoint_progress(protocol: Protocol, cell: Cell,
                         folder: Path) -> tuple[int, int, str] | None:
     """``(done, budget, unit)`` of an unfinished cell by its last checkpoint (DTWIL: the env
     steps of its alignment episodes so far; a learner: its checkpoint's timestep, in gradient
-    steps for BC), or None without a checkpoint."""
+    steps for BC), or None without a checkpoint to resume (an exported DTWIL cell keeps its
+    ``episodes.csv`` but not its checkpoint, and runs again from the start)."""
     from acil.compare.execute import CALLBACK_STATE
 
     if cell.kind == "dtwil":
         episodes = folder / "dtwil" / "episodes.csv"
-        if episodes.exists():
+        if episodes.exists() and (folder / "dtwil" / "state.json").exists():
             import csv
 
             with open(episodes, newline="") as f:
@@ -372,6 +373,17 @@ def window_plan(protocol: Protocol, cells: Sequence[Cell], out: Path,
              f"{format_minutes(core)} of one core); {len(deferred)} deferred to a later call"
              + (f"; {len(busy)} running in another process" if busy else "")]
     lines += [f"  starts: {c.name} ({format_minutes(minutes[c])})" for c in started]
+    too_long = [c for c in pending if minutes[c] is not None and minutes[c] > time_limit]
+    unknown = [c for c in pending if minutes[c] is None]
+    if too_long:
+        shown = ", ".join(f"{c.name} ({format_minutes(minutes[c])})" for c in too_long[:6])
+        more = f" and {len(too_long) - 6} more" if len(too_long) > 6 else ""
+        lines.append(f"longer than the whole limit, so no call of it finishes them unless "
+                     f"their checkpoints outlive the machine: {len(too_long)} cell(s): "
+                     f"{shown}{more}")
+    if unknown:
+        lines.append(f"of unknown cost, so never started under a time limit: {len(unknown)} "
+                     f"cell(s) (run them once without one)")
     return lines
 
 
