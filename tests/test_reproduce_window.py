@@ -10,7 +10,7 @@ from acgym.errors import ACILError
 from acil.protocol import load_protocol
 from acil.reproduce import Cell, reproduce
 from acil.reproduce import run as run_module
-from acil.reproduce.window import parse_duration, simulate
+from acil.reproduce.window import SpeedRecord, parse_duration, simulate
 
 
 @pytest.mark.parametrize("text,minutes", [("150", 150.0), ("150m", 150.0), ("2.5h", 150.0),
@@ -55,18 +55,20 @@ def test_the_time_left_of_a_cell_counts_its_checkpoint(tmp_path):
     assert run_module.remaining_minutes(p, wipe, tmp_path, {}) is None
 
 
-def _tiny(tmp_path, monkeypatch):
-    """The tiny grid with DTWIL expected to take 90 minutes and every learner one minute; no
-    cell really runs (each start is recorded)."""
+def _tiny(tmp_path, monkeypatch, minutes=None, wall_s=0.0):
+    """The tiny grid with DTWIL expected to take 90 minutes and every learner one minute (or
+    ``minutes[method]``); no cell really runs (each start is recorded, and reports
+    ``wall_s``)."""
     path = tmp_path / "tiny.toml"
     path.write_text(TINY)
-    monkeypatch.setattr(run_module, "estimate_minutes",
-                        lambda protocol, cell, finished: 90.0 if cell.kind == "dtwil" else 1.0)
+    minutes = minutes or {}
+    monkeypatch.setattr(run_module, "estimate_minutes", lambda protocol, cell, finished: 90.0
+                        if cell.kind == "dtwil" else minutes.get(cell.method, 1.0))
     ran: list[str] = []
 
     def fake_execute(protocol_path, cell, out, progress=False):
         ran.append(cell.name)
-        return {"cell": cell, "status": "done", "wall_s": 0.0}
+        return {"cell": cell, "status": "done", "wall_s": wall_s}
 
     monkeypatch.setattr(run_module, "execute_cell", fake_execute)
     return path, ran
@@ -127,3 +129,46 @@ def test_a_bad_time_limit_is_one_line_with_exit_2(tmp_path, capsys):
     with pytest.raises(ACILError, match="time_limit must be positive"):
         reproduce("smoke", tmp_path / "o", time_limit=0, log=lambda *_: None)
 
+
+
+def test_the_speed_of_the_machine_scales_an_estimate_by_its_own_kind_only():
+    speed = SpeedRecord()
+    assert speed.factor([("learner", "gail"), ("learner",)]) == 1.0  # nothing measured yet
+    speed.record([("learner", "gail"), ("learner",)], 0.2)
+    speed.record([("learner", "gail"), ("learner",)], 0.3)
+    speed.record([("learner", "bco"), ("learner",)], 0.5)
+    assert speed.factor([("learner", "gail"), ("learner",)]) == 0.3  # the slowest gail cell
+    assert speed.factor([("learner", "sail"), ("learner",)]) == 0.5  # the slowest learner
+    assert speed.factor([("dtwil", None), ("dtwil",)]) == 1.0  # never a learner's speed
+
+
+@pytest.mark.parametrize("wall_s,gaifo_runs", [(12.0, True), (60.0, False)])
+def test_a_call_learns_the_machine_speed_from_the_cells_it_finishes(tmp_path, monkeypatch,
+                                                                    wall_s, gaifo_runs):
+    """BC, expected 1 minute, takes 12 s (a machine five times faster than the estimates),
+    so GAIfO's 50 minutes become 10 and fit in the 30 left; at 60 s they do not."""
+    path, ran = _tiny(tmp_path, monkeypatch, minutes={"bc": 1.0, "gaifo": 50.0}, wall_s=wall_s)
+    statuses = {s["cell"].name: s for s in reproduce(str(path), tmp_path / "out",
+                                                      only=["original"], time_limit=30,
+                                                      log=lambda *_: None)}
+    assert ran[0] == "M+B bc/original seed 0"
+    gaifo = statuses["M+B gaifo/original seed 0"]
+    assert (gaifo["status"] == "done") is gaifo_runs
+    if not gaifo_runs:
+        assert gaifo["error"].startswith("expected 50 min, ")
+
+
+def test_a_cell_finished_in_the_call_gives_its_own_wall_clock(tmp_path):
+    p = load_protocol("table1")
+    costs = run_module._recorded_costs()
+    gail_cost, bco_cost = costs["learners"]["gail"], costs["learners"]["bco"]
+    estimates = run_module.CallEstimates(p, tmp_path, {})
+    gail0 = Cell("learner", "H+B", 0, "gail", "original")
+    gail1 = Cell("learner", "H+B", 1, "gail", "original")
+    assert estimates.expected(gail0) == pytest.approx(gail_cost)
+    estimates.finished(gail0, 120.0, {"wall_time_s": 120.0})
+    assert estimates.expected(gail1) == pytest.approx(2.0)  # this call's own cell, unscaled
+    bco = Cell("learner", "H+B", 0, "bco", "original")
+    assert estimates.expected(bco) == pytest.approx(bco_cost * 2.0 / gail_cost)  # gail's speed
+    dtwil = Cell("dtwil", "H+B", 0)
+    assert estimates.expected(dtwil) == pytest.approx(costs["dtwil"]["H+B"])  # not a learner's

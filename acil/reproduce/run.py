@@ -39,7 +39,7 @@ from acil.reproduce.cells import (
     record_code_version,
 )
 from acil.reproduce.surrogates import accept_regenerated, lost_surrogates
-from acil.reproduce.window import simulate
+from acil.reproduce.window import SpeedRecord, simulate
 
 PROTOCOL_COPY = "protocol.toml"
 BACKENDS = ("local", "ray")
@@ -226,12 +226,11 @@ def _recorded_costs() -> dict[str, dict[str, float]]:
     return tomllib.loads((Path(__file__).resolve().parents[1] / "costs.toml").read_text())
 
 
-def estimate_minutes(protocol: Protocol, cell: Cell, finished: dict[Cell, dict]) -> float | None:
-    """Expected wall clock of ``cell`` (minutes): the median of finished cells of the same
-    task, method and data in this output folder, else of the same method on the same env
-    family, else the recorded cost (``acil/costs.toml``) scaled to the protocol's
-    budget; None when nothing is known (a Wipe learner before its first cell: the learners'
-    records are of the MuJoCo and Maze2d tasks)."""
+def finished_minutes(protocol: Protocol, cell: Cell,
+                     finished: dict[Cell, dict]) -> float | None:
+    """The median wall clock (minutes) of the ``finished`` cells of the same task, method and
+    data as ``cell``, else of the same method and data on the same env family; None when
+    none has one."""
     def same(other: Cell, family_only: bool) -> bool:
         if other.kind != cell.kind or other.method != cell.method or other.data != cell.data:
             return False
@@ -244,6 +243,18 @@ def estimate_minutes(protocol: Protocol, cell: Cell, finished: dict[Cell, dict])
         walls = [w for w in walls if w is not None]
         if walls:
             return statistics.median(walls) / 60
+    return None
+
+
+def estimate_minutes(protocol: Protocol, cell: Cell, finished: dict[Cell, dict]) -> float | None:
+    """Expected wall clock of ``cell`` (minutes): the median of finished cells of the same
+    task, method and data in this output folder, else of the same method on the same env
+    family (:func:`finished_minutes`), else the recorded cost (``acil/costs.toml``) scaled to
+    the protocol's budget; None when nothing is known (a Wipe learner before its first cell:
+    the learners' records are of the MuJoCo and Maze2d tasks)."""
+    minutes = finished_minutes(protocol, cell, finished)
+    if minutes is not None:
+        return minutes
     costs = _recorded_costs()
     if cell.kind == "dtwil":
         minutes = costs.get("dtwil", {}).get(cell.task)
@@ -302,16 +313,62 @@ def cell_progress(protocol: Protocol, cell: Cell, folder: Path) -> str:
     return f"{done:,} of {budget:,} {unit}"
 
 
+def share_left(protocol: Protocol, cell: Cell, out: Path) -> float:
+    """The share of an unfinished cell's budget its checkpoint has not done (1.0 without
+    one)."""
+    progress = checkpoint_progress(protocol, cell, out / cell.folder)
+    if progress is None:
+        return 1.0
+    done, budget, _ = progress
+    return max(0.0, 1.0 - done / budget)
+
+
 def remaining_minutes(protocol: Protocol, cell: Cell, out: Path,
                       finished: dict[Cell, dict]) -> float | None:
     """The expected wall clock still ahead of an unfinished cell: its estimate
     (:func:`estimate_minutes`) times the share of its budget its checkpoint has not done."""
     minutes = estimate_minutes(protocol, cell, finished)
-    progress = checkpoint_progress(protocol, cell, out / cell.folder)
-    if minutes is None or progress is None:
-        return minutes
-    done, budget, _ = progress
-    return minutes * max(0.0, 1.0 - done / budget)
+    return None if minutes is None else minutes * share_left(protocol, cell, out)
+
+
+class CallEstimates:
+    """The expected remaining wall clock of cells during one call under a time limit, learnt
+    from the cells the call finishes, since estimates made elsewhere (other machines, other
+    load) can be several times off: a cell of the same task, method and data (or env family)
+    finished in this call gives its own wall clock; otherwise the estimate from before the
+    call is scaled by this machine's speed (:class:`~acil.reproduce.window.SpeedRecord`: the
+    slowest ratio of wall clock to estimate among this call's cells of the same method, else
+    of the same kind, DTWIL or learner)."""
+
+    def __init__(self, protocol: Protocol, out: Path, finished_before: dict[Cell, dict]):
+        self.protocol, self.out = protocol, out
+        self.before = dict(finished_before)
+        self.here: dict[Cell, dict] = {}
+        self.speed = SpeedRecord()
+        self._prior: dict[Cell, float] = {}
+
+    @staticmethod
+    def groups(cell: Cell) -> list[tuple]:
+        return [(cell.kind, cell.method), (cell.kind,)]
+
+    def expected(self, cell: Cell) -> float | None:
+        """Minutes still ahead of ``cell`` on this machine, or None when unknown."""
+        share = share_left(self.protocol, cell, self.out)
+        local = finished_minutes(self.protocol, cell, self.here)
+        if local is not None:
+            return local * share
+        prior = estimate_minutes(self.protocol, cell, self.before)
+        if prior is None:
+            return None
+        self._prior[cell] = prior * share
+        return prior * share * self.speed.factor(self.groups(cell))
+
+    def finished(self, cell: Cell, wall_s: float, result: dict) -> None:
+        """Learn from a cell this call ran to its end in ``wall_s`` seconds."""
+        self.here[cell] = result
+        prior = self._prior.pop(cell, None)
+        if prior and wall_s > 0:
+            self.speed.record(self.groups(cell), wall_s / 60 / prior)
 
 
 def running_cells(protocol: Protocol, cells: Sequence[Cell], out: Path,
@@ -565,11 +622,13 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
             line += f"\n    {status.get('error')}"
         log(line)
 
+    estimates = CallEstimates(protocol, out, finished)
+
     def deferral(cell: Cell) -> str | None:
         if time_limit is None:
             return None
         left = time_limit - (time.time() - t_call) / 60
-        expected = remaining_minutes(protocol, cell, out, finished)
+        expected = estimates.expected(cell)
         if expected is None:
             return f"its cost is unknown, {format_minutes(max(left, 0))} left of the time limit"
         if expected > left:
@@ -587,6 +646,9 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
     def on_cell(status: dict) -> None:
         scheduler.done(status["cell"], status["status"] in ("done", "skipped"))
         on_done(status)
+        if status["status"] == "done":
+            estimates.finished(status["cell"], status.get("wall_s", 0.0),
+                               finished.get(status["cell"], {}))
         for cell in scheduler.blocked():
             block(cell)
 

@@ -6,7 +6,9 @@ folder holding its checkpoint outlives the machine. With ``--time-limit``, a cal
 reproduce`` starts a cell only while its expected remaining wall clock (its cost estimate,
 times the share of its budget its checkpoint has not yet done) fits in what is left of the
 limit; the others are *deferred* to a later call, and so is every cell that reads a deferred
-one. :func:`simulate` plays the same rule forward on the estimates for ``--plan``.
+one. Estimates made on other machines can be several times off, so a call scales them by
+the speed it measures on the cells it finishes (:class:`SpeedRecord`). :func:`simulate`
+plays the same rule forward on the estimates for ``--plan``.
 """
 
 from __future__ import annotations
@@ -39,6 +41,26 @@ def parse_duration(text: str) -> float:
     if not minutes > 0:
         raise ACILError(f"--time-limit {text!r} must be positive")
     return minutes
+
+
+class SpeedRecord:
+    """Ratios of measured wall clock to estimate, by group (e.g. ``("learner", "gail")`` and
+    ``("learner",)``): :meth:`factor` is the largest ratio of the first group that has one,
+    so that an estimate is scaled by the slowest cell of its kind seen so far, never by a
+    faster kind's (a DTWIL cell and a learner cell can be off by different factors)."""
+
+    def __init__(self):
+        self._ratios: dict[tuple, list[float]] = {}
+
+    def record(self, groups: Sequence[tuple], ratio: float) -> None:
+        for group in groups:
+            self._ratios.setdefault(group, []).append(float(ratio))
+
+    def factor(self, groups: Sequence[tuple], default: float = 1.0) -> float:
+        for group in groups:
+            if self._ratios.get(group):
+                return max(self._ratios[group])
+        return default
 
 
 def simulate(cells: Sequence, minutes: dict, needs: Callable, finished: set, workers: int,
