@@ -270,6 +270,35 @@ def test_export_copies_only_the_small_files_and_the_report_reads_them(grid, tmp_
     assert report["done"] == 5
 
 
+def test_export_leaves_out_running_cells_and_dtwil_cells_without_their_surrogates(grid,
+                                                                                   tmp_path):
+    """A finished DTWIL cell making its lost surrogates again rewrites its log as it goes: the
+    export keeps the tree's copy, as it does for a DTWIL cell whose surrogates are gone."""
+    import os
+    import shutil
+    import socket
+
+    from acil.claims import CLAIM_FILE
+    from acil.reproduce.export import export_cells
+
+    path, grid_out, _ = grid
+    protocol = load_protocol(str(path))
+    out, dest = tmp_path / "out", tmp_path / "results"
+    shutil.copytree(grid_out, out)
+    export_cells(protocol, out, dest)
+    log = "dtwil/M-B/seed0/dtwil/episodes.csv"
+    kept = (dest / log).read_bytes()
+    (out / log).write_text("iteration,expert,steps\n0,0,17\n")  # a run going on
+    claim = out / "dtwil/M-B/seed0" / CLAIM_FILE
+    claim.write_text(json.dumps({"host": socket.gethostname(), "pid": os.getpid(),
+                                 "started": "now"}))
+    assert export_cells(protocol, out, dest) == [] and (dest / log).read_bytes() == kept
+    claim.unlink()
+    (out / "dtwil/M-B/seed0/surrogate.hdf5").unlink()
+    assert export_cells(protocol, out, dest) == [] and (dest / log).read_bytes() == kept
+    assert (dest / "dtwil/M-B/seed0/surrogate.hdf5").exists()
+
+
 def test_a_cell_another_process_runs_is_busy_and_blocks_what_reads_it(tmp_path):
     import os
     import socket

@@ -28,13 +28,23 @@ DTWIL_FILES = (RESULT_FILE, "dtwil/episodes.csv", SURROGATE_FILE)
 def export_cells(protocol: Protocol, out: str | os.PathLike, dest: str | os.PathLike
                  ) -> list[Path]:
     """Copy the finished cells' small files from ``out`` to ``dest`` (same layout); returns
-    the files written (unchanged files are not rewritten)."""
+    the files written (unchanged files are not rewritten).
+
+    A cell a live process holds is left out (a finished DTWIL cell making its lost surrogates
+    again rewrites its ``episodes.csv`` as it goes), and so is a DTWIL cell without its
+    ``surrogate.hdf5`` (lost, or a regenerated one that differed and was set aside with the new
+    run's log beside it): ``dest`` keeps what it had of them."""
+    from acil.claims import live_claim
+
     out, dest = Path(out), Path(dest)
     written = []
     dest.mkdir(parents=True, exist_ok=True)
     copies = [(out / "protocol.toml", dest / "protocol.toml")]
     for cell in plan(protocol):
-        if load_stored(out, cell) is None:
+        folder = out / cell.folder
+        if load_stored(out, cell) is None or live_claim(folder) is not None:
+            continue
+        if cell.kind == "dtwil" and not (folder / SURROGATE_FILE).exists():
             continue
         names = DTWIL_FILES if cell.kind == "dtwil" else LEARNER_FILES
         copies += [(out / cell.folder / n, dest / cell.folder / n) for n in names]
