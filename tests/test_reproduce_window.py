@@ -44,15 +44,15 @@ def test_the_rule_played_forward_starts_what_fits_and_defers_what_reads_a_deferr
 def test_the_time_left_of_a_cell_counts_its_checkpoint(tmp_path):
     p = load_protocol("table1")
     dtwil = Cell("dtwil", "M+B", 0)
-    assert run_module.remaining_minutes(p, dtwil, tmp_path, {}) == 90  # acil/costs.toml
+    assert run_module.CallEstimates(p, tmp_path, {}).expected(dtwil) == 90  # acil/costs.toml
     episodes = tmp_path / dtwil.folder / "dtwil" / "episodes.csv"
     episodes.parent.mkdir(parents=True)
     episodes.write_text("iteration,expert,steps\n0,0,20000\n1,1,5000\n")
-    assert run_module.remaining_minutes(p, dtwil, tmp_path, {}) == 90  # no checkpoint: a log
+    assert run_module.CallEstimates(p, tmp_path, {}).expected(dtwil) == 90  # no checkpoint: a log
     (episodes.parent / "state.json").write_text("{}")
-    assert run_module.remaining_minutes(p, dtwil, tmp_path, {}) == pytest.approx(45)
+    assert run_module.CallEstimates(p, tmp_path, {}).expected(dtwil) == pytest.approx(45)
     wipe = Cell("learner", "W+B", 0, "gail", "original")
-    assert run_module.remaining_minutes(p, wipe, tmp_path, {}) is None
+    assert run_module.CallEstimates(p, tmp_path, {}).expected(wipe) is None
 
 
 def _tiny(tmp_path, monkeypatch, minutes=None, wall_s=0.0):

@@ -121,11 +121,11 @@ def plan(protocol: Protocol, only: list[str] | None = None) -> list[Cell]:
     for item in only or []:
         if item == "dtwil":
             dtwil_only = True
-        elif re.fullmatch(r"seed\d+", item):
-            if int(item[4:]) not in protocol.seeds:
+        elif match := re.fullmatch(r"seed(\d+)", item):
+            if int(match[1]) not in protocol.seeds:
                 raise ACILError(f"--only {item!r}: protocol {protocol.version} has seeds "
                                 f"{', '.join(f'seed{s}' for s in protocol.seeds)}")
-            seeds.add(int(item[4:]))
+            seeds.add(int(match[1]))
         elif item in protocol.methods:
             methods.add(item)
         elif item in protocol.data:

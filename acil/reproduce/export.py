@@ -47,7 +47,7 @@ def export_cells(protocol: Protocol, out: str | os.PathLike, dest: str | os.Path
         if cell.kind == "dtwil" and not (folder / SURROGATE_FILE).exists():
             continue
         names = DTWIL_FILES if cell.kind == "dtwil" else LEARNER_FILES
-        copies += [(out / cell.folder / n, dest / cell.folder / n) for n in names]
+        copies += [(folder / n, dest / cell.folder / n) for n in names]
     for src, dst in copies:
         if not src.exists():
             continue

@@ -323,22 +323,15 @@ def share_left(protocol: Protocol, cell: Cell, out: Path) -> float:
     return max(0.0, 1.0 - done / budget)
 
 
-def remaining_minutes(protocol: Protocol, cell: Cell, out: Path,
-                      finished: dict[Cell, dict]) -> float | None:
-    """The expected wall clock still ahead of an unfinished cell: its estimate
-    (:func:`estimate_minutes`) times the share of its budget its checkpoint has not done."""
-    minutes = estimate_minutes(protocol, cell, finished)
-    return None if minutes is None else minutes * share_left(protocol, cell, out)
-
-
 class CallEstimates:
-    """The expected remaining wall clock of cells during one call under a time limit, learnt
-    from the cells the call finishes, since estimates made elsewhere (other machines, other
-    load) can be several times off: a cell of the same task, method and data (or env family)
-    finished in this call gives its own wall clock; otherwise the estimate from before the
-    call is scaled by this machine's speed (:class:`~acil.reproduce.window.SpeedRecord`: the
-    slowest ratio of wall clock to estimate among this call's cells of the same method, else
-    of the same kind, DTWIL or learner)."""
+    """The expected remaining wall clock of cells during one call under a time limit: each cell's
+    estimate (:func:`estimate_minutes`) times the share of its budget its checkpoint has not
+    done, learnt from the cells the call finishes, since estimates made elsewhere (other
+    machines, other load) can be several times off: a cell of the same task, method and data
+    (or env family) finished in this call gives its own wall clock; otherwise the estimate from
+    before the call is scaled by this machine's speed
+    (:class:`~acil.reproduce.window.SpeedRecord`: the slowest ratio of wall clock to estimate
+    among this call's cells of the same method, else of the same kind, DTWIL or learner)."""
 
     def __init__(self, protocol: Protocol, out: Path, finished_before: dict[Cell, dict]):
         self.protocol, self.out = protocol, out
@@ -421,7 +414,8 @@ def window_plan(protocol: Protocol, cells: Sequence[Cell], out: Path,
     unfinished = [c for c in cells if c not in finished]
     busy = {c for c in unfinished if live_claim(out / c.folder) is not None}
     pending = [c for c in unfinished if c not in busy]
-    minutes = {c: remaining_minutes(protocol, c, out, finished) for c in pending}
+    estimates = CallEstimates(protocol, out, finished)  # nothing learnt yet: the estimates
+    minutes = {c: estimates.expected(c) for c in pending}
     started, deferred = simulate(pending, minutes, Cell.needs, set(finished), workers,
                                  time_limit)
     core = sum(minutes[c] for c in started)
