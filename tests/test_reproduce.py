@@ -87,6 +87,9 @@ def test_estimates_come_from_the_records_or_finished_cells():
     assert estimate_minutes(p, cell, {}) == recorded  # no H+B cell yet: the record
     finished = {Cell("learner", "H+M", 1, "gail", "original"): {"wall_time_s": 600.0}}
     assert estimate_minutes(p, cell, finished) == 10  # same method on the same env family
+    mb = {Cell("dtwil", "M+B", 0): {"wall_time_s": 36 * 60.0}}
+    assert estimate_minutes(p, Cell("dtwil", "M+B", 1), mb) == 36  # its own task's cell
+    assert estimate_minutes(p, Cell("dtwil", "M+O", 0), mb) == costs["dtwil"]["M+O"]  # not M+B's
 
 
 @pytest.fixture(scope="module")

@@ -229,8 +229,10 @@ def _recorded_costs() -> dict[str, dict[str, float]]:
 def finished_minutes(protocol: Protocol, cell: Cell,
                      finished: dict[Cell, dict]) -> float | None:
     """The median wall clock (minutes) of the ``finished`` cells of the same task, method and
-    data as ``cell``, else of the same method and data on the same env family; None when
-    none has one."""
+    data as ``cell``, else (learner cells) of the same method and data on the same env family;
+    None when none has one. A DTWIL cell is estimated from its own task only: within a family
+    its cost differs by task (``acil/costs.toml``: M+O's constraint handling makes it about
+    three times M+B's)."""
     def same(other: Cell, family_only: bool) -> bool:
         if other.kind != cell.kind or other.method != cell.method or other.data != cell.data:
             return False
@@ -238,7 +240,7 @@ def finished_minutes(protocol: Protocol, cell: Cell,
             return protocol.family(other.task) == protocol.family(cell.task)
         return other.task == cell.task
 
-    for family_only in (False, True):
+    for family_only in (False,) if cell.kind == "dtwil" else (False, True):
         walls = [r.get("wall_time_s") for c, r in finished.items() if same(c, family_only)]
         walls = [w for w in walls if w is not None]
         if walls:
