@@ -2,11 +2,16 @@
 
 DTWIL makes every CEM sample feasible at the state it is applied at (``surrogate.planning.
 alignment.AlignmentObjective._make_feasible``): check, redraw the rejected ones up to three
-times, project what is left. This times that step, as the planner runs it (``Constraint.gather``
-once per horizon step, ``feasible_rows`` on only the redrawn rows, ``project_rows``), against the
-same step on the checked API (``is_feasible`` on the whole batch every round, ``project``), in
-the same process, on the state-dependent tasks, with the same draws; it checks that both return
-the same bits and prints the ratio.
+times, project what is left. This times that step three ways, in the same process, on the
+state-dependent tasks, with the same draws:
+
+* the reference: the checked API (``is_feasible`` on the whole batch every round, ``project``);
+* the row path on the torch forms (``Constraint.gather`` once per horizon step,
+  ``feasible_rows`` on only the redrawn rows, ``project_rows``), the float32 kernels turned off;
+* the row path as the planner runs it, with the float32 numba kernels
+  (``Constraint.float32_rows``) on numpy rows.
+
+It checks that all three return the same bits and prints the ratios to the reference.
 
     OMP_NUM_THREADS=1 python benchmarks/rejection_step.py [--calls 600] [--repeats 3]
 """
@@ -14,11 +19,13 @@ the same bits and prints the ratio.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 
 import torch
 
 import acgym
+from acgym.constraints import _float32_rows as F32
 from acgym.rollouts import random_rollout_observations
 from surrogate.planning.alignment import AlignmentObjective, PlannerConfig
 
@@ -65,7 +72,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    print(f"{'task':6} {'checked API ms':>15} {'row path ms':>12} {'ratio':>6}  identical")
+    print(f"{'task':6} {'checked API ms':>15} {'row path, torch ms':>19} {'ratio':>6} "
+          f"{'row path, kernels ms':>21} {'ratio':>6}  identical")
     for label, population in TASKS.items():
         spec = acgym.get_task(label)
         c = spec.make_constraint()
@@ -74,23 +82,42 @@ def main() -> None:
         states = list(obs.split(population))
         objective = AlignmentObjective(_NoModel(), c, PlannerConfig(population=population))
 
-        def ours(s, a, redraw, c=c, objective=objective):
+        def kernels(s, a, redraw, c=c, objective=objective):
             return objective._make_feasible(c.gather(s), a, 0, redraw)
+
+        def torch_rows(s, a, redraw, c=c, objective=objective):
+            with kernels_off():
+                return objective._make_feasible(c.gather(s), a, 0, redraw)
 
         def reference(s, a, redraw, c=c):
             return checked_api_step(c, s, a, redraw)
 
-        best = {"reference": float("inf"), "ours": float("inf")}
+        steps = {"reference": reference, "torch rows": torch_rows, "kernels": kernels}
+        best = dict.fromkeys(steps, float("inf"))
+        outs, same = {}, True
         for _ in range(args.repeats):  # interleaved, best of each
-            for name, step in (("reference", reference), ("ours", ours)):
-                seconds, outs = _time(step, c, states, args.calls)
+            for name, step in steps.items():
+                seconds, outs[name] = _time(step, c, states, args.calls)
                 best[name] = min(best[name], seconds)
-                if name == "reference":
-                    ref_outs = outs
-                else:
-                    same = all(torch.equal(x, y) for x, y in zip(ref_outs, outs))
-        r, o = (best[k] / args.calls * 1e3 for k in ("reference", "ours"))
-        print(f"{label:6} {r:15.3f} {o:12.3f} {r / o:5.2f}x  {same}")
+            same &= all(_bits_equal(x, y) and _bits_equal(x, z) for x, y, z in
+                        zip(outs["reference"], outs["torch rows"], outs["kernels"]))
+        r, t, k = (best[name] / args.calls * 1e3 for name in steps)
+        print(f"{label:6} {r:15.3f} {t:19.3f} {r / t:5.2f}x {k:21.3f} {r / k:5.2f}x  {same}")
+
+
+@contextlib.contextmanager
+def kernels_off():
+    """The row path on the torch forms: the float32 kernels report that they do not apply."""
+    original = F32.use_kernels
+    F32.use_kernels = lambda *arrays: False
+    try:
+        yield
+    finally:
+        F32.use_kernels = original
+
+
+def _bits_equal(x: torch.Tensor, y: torch.Tensor) -> bool:
+    return torch.equal(x.contiguous().view(torch.int32), y.contiguous().view(torch.int32))
 
 
 class _NoModel:

@@ -76,6 +76,85 @@ def test_row_hot_path_answers_as_the_checked_api(task_id, rollout_obs):
     assert not bool(constraint.feasible_rows(params, nan)[0])
 
 
+def _bits(x):
+    """A float32 tensor or array as its int32 bit patterns (so -0.0 and 0.0 differ)."""
+    x = torch.as_tensor(x)
+    return x.contiguous().view(torch.int32) if x.dtype == torch.float32 else x
+
+
+def _torch_forms(constraint, params, actions):
+    """The check and projection as the vectorised torch forms compute them."""
+    inside = actions.abs().amax(-1) <= 1.0
+    return (inside & (constraint._excess(params, actions) <= 0.0),
+            constraint._project_fast(params, actions))
+
+
+KERNEL_TASKS = sorted(t for t in TASKS if TASKS[t].make_constraint().float32_rows is not None)
+
+
+def test_every_state_dependent_non_box_task_has_float32_kernels():
+    labels = {TASKS[t].label for t in KERNEL_TASKS}
+    assert labels == {"M+O", "H+M", "HC+O", "W+L2"}
+
+
+@pytest.mark.parametrize("task_id", KERNEL_TASKS)
+def test_float32_kernels_give_the_torch_forms_bits(task_id, rollout_obs):
+    """The numba row kernels (``Constraint.float32_rows``) answer and project exactly as the
+    torch forms do in float32, bit for bit, on real states and on rows inside the set, far
+    outside the box, at its corners, at zero, with zero weights and at a tiny scale; and
+    ``feasible_rows`` / ``project_rows`` on CPU float32 tensors return those bits."""
+    spec = TASKS[task_id]
+    constraint = spec.make_constraint()
+    n, a_dim = 6000, constraint.act_dim
+    gen = torch.Generator().manual_seed(3)
+    obs = torch.as_tensor(rollout_obs(spec.base_id)[:n], dtype=torch.float32) \
+        if constraint.needs_obs else torch.zeros((n, 1))
+    actions = torch.randn((n, a_dim), generator=gen) * 0.6
+    actions[:n // 2] = actions[:n // 2].clamp(-1.0, 1.0)
+    actions[n // 2: n // 2 + 500] *= 5.0  # far outside the box
+    actions[-600:-500] = 0.0
+    actions[-500:-400] = torch.sign(actions[-500:-400])  # corners of the box
+    actions[-400:-300] *= 1e-4
+    actions[-300:-200, 0] = -0.0
+    params = constraint.gather(obs) if constraint.needs_obs else None
+    if params is not None:
+        params = params.clone()
+        params[-200:-100, 0] = 0.0  # a coordinate the constraint does not weigh
+        params[-100:] *= 1e-3
+    feasible, projected = _torch_forms(constraint, params, actions)
+    assert 0 < int(feasible.sum()) < n  # both kinds of rows
+    kernels = constraint.float32_rows
+    w = None if params is None else params.numpy()
+    assert np.array_equal(kernels.feasible(w, actions.numpy()), feasible.numpy())
+    assert torch.equal(_bits(kernels.project(w, actions.numpy())), _bits(projected))
+    assert torch.equal(constraint.feasible_rows(params, actions), feasible)
+    assert torch.equal(_bits(constraint.project_rows(params, actions)), _bits(projected))
+
+
+def test_float32_kernels_serve_only_short_finite_float32_cpu_rows():
+    """Anything else (float64, rows longer than 7, NaN, a tensor that needs grad) takes the
+    torch forms, and still answers as they do."""
+    from acgym.constraints import _float32_rows as F32
+
+    c = Orthoplex(8, tuple(range(8)), 2.0)
+    w = torch.rand((50, 8))
+    a = torch.rand((50, 8)) * 2 - 1
+    assert not F32.use_kernels(w, a)
+    assert torch.equal(c.project_rows(w, a), c._project_fast(w, a))
+    short = Orthoplex(2, (0, 1), 0.5)
+    w2, a2 = w[:, :2].contiguous(), a[:, :2].contiguous()
+    assert F32.use_kernels(w2, a2) and F32.use_kernels(None, a2)
+    assert not F32.use_kernels(w2.double(), a2.double())
+    assert not F32.use_kernels(w2, a2.clone().requires_grad_())
+    assert not F32.use_kernels(w2.numpy(), a2)
+    nan = a2.clone()
+    nan[3, 1] = float("nan")
+    assert short.as_float32_rows(w2, nan) is None
+    assert not bool(short.feasible_rows(w2, nan)[3])
+    assert torch.equal(short.feasible_rows(w2.double(), a2.double()),
+                       _torch_forms(short, w2.double(), a2.double())[0])
+
+
 @pytest.mark.parametrize("task_id", sorted(TASKS))
 def test_torch_projection_equals_numpy(task_id, rollout_obs):
     spec = TASKS[task_id]

@@ -63,34 +63,51 @@ def _redraw_then_project_whole_batch(c, states, actions, redraw, tries):
         actions[bad] = redraw(0, int(bad.sum()))
         bad = ~c.is_feasible(states, actions, atol=0.0, validate=False)
     actions = actions.clone()
-    actions[bad] = c.project(states[bad], actions[bad], validate=False)
+    actions[bad] = c.project(None if states is None else states[bad], actions[bad],
+                             validate=False)
     return actions
 
 
-@pytest.mark.parametrize("tries", [0, 1, 3])
-def test_rejection_step_rechecks_only_redrawn_rows_with_the_same_result(tries):
-    """The objective's rejection sampling re-checks only the rows it redrew, on the constraint's
-    row path; it returns exactly (bit for bit, same draws) what redrawing and re-checking the
-    whole batch on the checked API returns, and every action it returns is feasible."""
-    from acgym.constraints import Orthoplex
+def _constraint_case(family):
+    """A state-dependent family with ``(states, samples)`` mostly outside its set."""
+    from acgym.constraints import L2Groups, MaxPower, Orthoplex
 
-    c = Orthoplex(2, (2, 3), 0.5)
+    if family == "orthoplex":
+        return Orthoplex(2, (2, 3), 0.5), 2
+    if family == "max_power":
+        return MaxPower(3, (1, 2, 3), 1.0), 3
+    return L2Groups(6, ((0, 1, 2), (3, 4, 5)), (0.5, 0.05)), 6
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("family", ["orthoplex", "max_power", "l2_groups"])
+@pytest.mark.parametrize("tries", [0, 1, 3])
+def test_rejection_step_rechecks_only_redrawn_rows_with_the_same_result(tries, family, dtype):
+    """The objective's rejection sampling re-checks only the rows it redrew, on the constraint's
+    row path (float32: the numba kernels on numpy rows; float64: torch); it returns exactly
+    (bit for bit, same draws) what redrawing and re-checking the whole batch on the checked
+    API's torch forms returns, and every action it returns is feasible."""
+    c, act_dim = _constraint_case(family)
     gen = torch.Generator().manual_seed(0)
-    states = torch.randn((200, 4), generator=gen) * 2.0
-    samples = (torch.randn((200, 2), generator=gen) * 0.7).clamp(-1.0, 1.0)
+    states = (torch.randn((200, 4), generator=gen) * 2.0).to(dtype)
+    samples = (torch.randn((200, act_dim), generator=gen) * 0.7).clamp(-1.0, 1.0).to(dtype)
     cfg = PlannerConfig(horizon=1, population=200, rejection_tries=tries)
     objective = AlignmentObjective(IntegratorModel(), c, cfg)
 
     def redraw_from(seed):
         g = torch.Generator().manual_seed(seed)
-        return lambda h, k: (torch.randn((k, 2), generator=g) * 0.7).clamp(-1.0, 1.0)
+        return lambda h, k: (torch.randn((k, act_dim), generator=g) * 0.7).clamp(
+            -1.0, 1.0).to(dtype)
 
-    ours = objective._make_feasible(c.gather(states), samples.clone(), 0, redraw_from(1))
-    reference = _redraw_then_project_whole_batch(c, states, samples.clone(), redraw_from(1),
-                                                 tries)
-    assert torch.equal(ours, reference)
-    assert bool(c.is_feasible(states, ours, atol=1e-6).all())
-    assert not bool(c.is_feasible(states, samples, atol=0.0).all())  # the test redraws
+    obs = states if c.needs_obs else None
+    ours = objective._make_feasible(c.gather(states) if c.needs_obs else None, samples.clone(),
+                                    0, redraw_from(1))
+    reference = _redraw_then_project_whole_batch(c, obs, samples.clone(), redraw_from(1), tries)
+    assert ours.dtype == dtype
+    assert torch.equal(ours.view(torch.int32 if dtype == torch.float32 else torch.int64),
+                       reference.view(torch.int32 if dtype == torch.float32 else torch.int64))
+    assert bool(c.is_feasible(obs, ours, atol=1e-6).all())
+    assert not bool(c.is_feasible(obs, samples, atol=0.0).all())  # the test redraws
 
 
 @pytest.mark.parametrize("full_segment", [True, False])

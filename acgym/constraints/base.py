@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from acgym.constraints import _backend as B
+from acgym.constraints import _float32_rows as F32
 from acgym.errors import InvalidActionError, InvalidConstraintError
 
 
@@ -116,6 +117,9 @@ class Constraint(ABC):
         of each row depends on that row only, so a subset may be re-checked alone. A NaN
         action or parameter is infeasible. For planners' inner loops; anything else should
         call :meth:`is_feasible`."""
+        rows = self.as_float32_rows(params, actions)
+        if rows is not None:
+            return F32.to_tensor(self.float32_rows.feasible(*rows))
         inside = B.amax(abs(actions), axis=-1) <= 1.0
         return inside & (self._excess(params, actions) <= 0.0)
 
@@ -129,7 +133,29 @@ class Constraint(ABC):
     def project_rows(self, params, actions):
         """:meth:`project` (``method="fast"``, unvalidated) on flat rows: ``params`` from
         :meth:`gather`, ``actions (N, act_dim)``; returns ``(N, act_dim)``."""
+        rows = self.as_float32_rows(params, actions)
+        if rows is not None:
+            return F32.to_tensor(self.float32_rows.project(*rows))
         return self._project_fast(params, actions)
+
+    @property
+    def float32_rows(self) -> F32.RowKernels | None:
+        """The check and projection as numba kernels on float32 numpy rows that give the bits
+        of the torch forms (:mod:`acgym.constraints._float32_rows`), or None when the family
+        has none. :meth:`feasible_rows` and :meth:`project_rows` use them for CPU float32
+        tensors of rows up to 7 long; a planner may call them on numpy rows directly."""
+        return None
+
+    def as_float32_rows(self, params, actions):
+        """``(params, actions)`` as float32 numpy rows when :attr:`float32_rows` serves this
+        call (CPU float32 tensors of short, finite rows), else None."""
+        if self.float32_rows is None or not F32.use_kernels(params, actions):
+            return None
+        a = F32.as_rows(actions)
+        w = None if params is None else F32.as_rows(params)
+        if not F32.rows_finite(a) or (w is not None and not F32.rows_finite(w)):
+            return None
+        return w, a
 
     @classmethod
     def from_projection(cls, project_fn, is_feasible_fn, *, act_dim: int,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from acgym.constraints import _backend as B
+from acgym.constraints import _float32_rows as F32
 from acgym.constraints.base import Constraint
 from acgym.errors import InfeasibleConstraintError, InvalidConstraintError
 
@@ -102,6 +103,33 @@ class L2Groups(Constraint):
         out = out.clone() if B.is_torch(out) else out.copy()
         for g, b in zip(self.groups, self.bounds):
             out[:, list(g)] = project_ball_box(actions[:, list(g)], b)
+        return out
+
+    @property
+    def float32_rows(self) -> F32.RowKernels:
+        return F32.RowKernels(self._float32_feasible, self._float32_project)
+
+    def _float32_groups(self):
+        """The groups as the kernels take them: flat columns, group starts, float32 bounds."""
+        cols = np.array([i for g in self.groups for i in g], dtype=np.int64)
+        starts = np.cumsum([0] + [len(g) for g in self.groups]).astype(np.int64)
+        return cols, starts, np.array(self.bounds, dtype=np.float32)
+
+    def _float32_feasible(self, w, actions):
+        from acgym.constraints import _float32_kernels as K
+
+        return K.l2_groups_feasible(actions, *self._float32_groups())
+
+    def _float32_project(self, w, actions):
+        from acgym.constraints import _float32_kernels as K
+
+        out = np.clip(actions, np.float32(-1.0), np.float32(1.0))
+        cols, starts, bounds = self._float32_groups()
+        for g in range(len(bounds)):
+            group = cols[starts[g]:starts[g + 1]]
+            q, lo, s_pos, need = K.ball_box_radius(actions, group, bounds[g])
+            root = F32.to_tensor(q).sqrt().numpy()  # torch's own float32 square root
+            K.ball_box_apply(actions, group, root, lo, s_pos, need, out)
         return out
 
     def _qp_rows(self, w_row):

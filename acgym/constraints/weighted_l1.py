@@ -23,6 +23,7 @@ import itertools
 import numpy as np
 
 from acgym.constraints import _backend as B
+from acgym.constraints import _float32_rows as F32
 from acgym.constraints.base import Constraint
 from acgym.errors import InfeasibleConstraintError, InvalidConstraintError
 
@@ -118,6 +119,20 @@ class Orthoplex(_WeightedL1):
     def _project_fast(self, w, actions):
         return _dispatch(actions, abs(w), self.bound)
 
+    @property
+    def float32_rows(self) -> F32.RowKernels:
+        return F32.RowKernels(self._float32_feasible, self._float32_project)
+
+    def _float32_feasible(self, w, actions):
+        from acgym.constraints import _float32_kernels as K
+
+        return K.orthoplex_feasible(w, actions, np.float32(self.bound))
+
+    def _float32_project(self, w, actions):
+        from acgym.constraints import _float32_kernels as K
+
+        return K.shrink_weighted_l1(actions, np.abs(w), np.float32(self.bound))
+
     def _qp_rows(self, w_row):
         # sum_i |w_i a_i| <= c  <=>  (s * w) . a <= c for every sign pattern s
         faces = _faces(self.act_dim, (-1.0, 1.0))
@@ -143,6 +158,21 @@ class MaxPower(_WeightedL1):
         pushing = (w * actions) > 0
         w_eff = B.where(pushing, abs(w), B.as_like(0.0, actions))
         return _dispatch(actions, w_eff, self.bound)
+
+    @property
+    def float32_rows(self) -> F32.RowKernels:
+        return F32.RowKernels(self._float32_feasible, self._float32_project)
+
+    def _float32_feasible(self, w, actions):
+        from acgym.constraints import _float32_kernels as K
+
+        return K.max_power_feasible(w, actions, np.float32(self.bound))
+
+    def _float32_project(self, w, actions):
+        from acgym.constraints import _float32_kernels as K
+
+        return K.shrink_weighted_l1(actions, K.max_power_weights(w, actions),
+                                      np.float32(self.bound))
 
     def _qp_rows(self, w_row):
         # sum_i max(w_i a_i, 0) <= c  <=>  sum_{i in S} w_i a_i <= c for every subset S

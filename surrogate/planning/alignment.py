@@ -171,6 +171,9 @@ class AlignmentObjective:
         ``None``). A redraw round re-checks only the rows it redrew: every other row keeps
         its answer."""
         c = self.constraint
+        rows = c.as_float32_rows(params, actions)
+        if rows is not None:
+            return self._make_feasible_float32(c.float32_rows, *rows, h, redraw)
         bad = torch.nonzero(~c.feasible_rows(params, actions)).squeeze(1)
         TIMER.count("constraint/checked", len(actions))
         if len(bad):
@@ -190,6 +193,32 @@ class AlignmentObjective:
                 rows = None if params is None else params[bad]
                 actions[bad] = c.project_rows(rows, actions[bad]).to(actions.dtype)
         return actions
+
+    def _make_feasible_float32(self, kernels, params, actions, h: int, redraw):
+        """:meth:`_make_feasible` on float32 numpy rows with the constraint's kernels
+        (``Constraint.float32_rows``): the same checks, draws and projections, so the same
+        bits, without a torch operator per row subset. ``params (P, k)`` or None and
+        ``actions (P, A)`` are numpy views; returns a ``(P, A)`` tensor."""
+        feasible = kernels.feasible(params, actions)
+        TIMER.count("constraint/checked", len(actions))
+        bad = np.flatnonzero(~feasible)
+        if len(bad) == 0:
+            return torch.from_numpy(actions)
+        actions = actions.copy()
+        for _ in range(self.config.rejection_tries):
+            if len(bad) == 0:
+                return torch.from_numpy(actions)
+            TIMER.count("constraint/redrawn", len(bad))
+            fresh = redraw(h, len(bad)).numpy()
+            actions[bad] = fresh
+            ok = kernels.feasible(None if params is None else params[bad], fresh)
+            bad = bad[~ok]
+        if len(bad):
+            TIMER.count("constraint/projected", len(bad))
+            with TIMER.phase("planning/projection"):
+                actions[bad] = kernels.project(None if params is None else params[bad],
+                                               actions[bad])
+        return torch.from_numpy(actions)
 
     def rollout(self, samples: torch.Tensor, redraw) -> tuple[torch.Tensor, torch.Tensor]:
         """Feasible model rollouts of ``samples (P, H, A)`` from the current state.
