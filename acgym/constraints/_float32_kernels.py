@@ -70,27 +70,16 @@ def inside_box(a):
 
 
 @njit(cache=True)
-def orthoplex_feasible(w, a, c):
-    """``amax(|a|) <= 1 & sum(|w * a|) - c <= 0`` per row: :class:`Orthoplex`'s check."""
+def weighted_l1_feasible(w, a, c, pushing_only):
+    """``amax(|a|) <= 1 & sum(t) - c <= 0`` per row, with ``t = |w * a|`` (:class:`Orthoplex`)
+    or, when ``pushing_only``, ``t = max(w * a, 0)`` (:class:`MaxPower`)."""
     N, n = a.shape
     inside = inside_box(a)
     term = np.empty(n, np.float32)
     for r in range(N):
         for i in range(n):
-            term[i] = abs(w[r, i] * a[r, i])
-        inside[r] = inside[r] and (row_sum(term) - c) <= _ZERO
-    return inside
-
-
-@njit(cache=True)
-def max_power_feasible(w, a, c):
-    """``amax(|a|) <= 1 & sum(max(w * a, 0)) - c <= 0`` per row: :class:`MaxPower`'s check."""
-    N, n = a.shape
-    inside = inside_box(a)
-    term = np.empty(n, np.float32)
-    for r in range(N):
-        for i in range(n):
-            term[i] = _clamp_min0(w[r, i] * a[r, i])
+            p = w[r, i] * a[r, i]
+            term[i] = _clamp_min0(p) if pushing_only else abs(p)
         inside[r] = inside[r] and (row_sum(term) - c) <= _ZERO
     return inside
 

@@ -101,6 +101,24 @@ class _WeightedL1(Constraint):
     def _params(self):
         return {"obs_indices": list(self.obs_indices), "bound": self.bound}
 
+    #: Whether only coordinates pushing along ``w`` count (max-power) or all of them (orthoplex).
+    _pushing_only = False
+
+    @property
+    def float32_rows(self) -> F32.RowKernels:
+        return F32.RowKernels(self._float32_feasible, self._float32_project)
+
+    def _float32_feasible(self, w, actions):
+        from acgym.constraints import _float32_kernels as K
+
+        return K.weighted_l1_feasible(w, actions, np.float32(self.bound), self._pushing_only)
+
+    def _float32_project(self, w, actions):
+        from acgym.constraints import _float32_kernels as K
+
+        weights = K.max_power_weights(w, actions) if self._pushing_only else np.abs(w)
+        return K.shrink_weighted_l1(actions, weights, np.float32(self.bound))
+
 
 class Orthoplex(_WeightedL1):
     """``sum_i |w_i a_i| <= bound`` with ``w = obs[obs_indices]`` (the "O" tasks).
@@ -119,20 +137,6 @@ class Orthoplex(_WeightedL1):
     def _project_fast(self, w, actions):
         return _dispatch(actions, abs(w), self.bound)
 
-    @property
-    def float32_rows(self) -> F32.RowKernels:
-        return F32.RowKernels(self._float32_feasible, self._float32_project)
-
-    def _float32_feasible(self, w, actions):
-        from acgym.constraints import _float32_kernels as K
-
-        return K.orthoplex_feasible(w, actions, np.float32(self.bound))
-
-    def _float32_project(self, w, actions):
-        from acgym.constraints import _float32_kernels as K
-
-        return K.shrink_weighted_l1(actions, np.abs(w), np.float32(self.bound))
-
     def _qp_rows(self, w_row):
         # sum_i |w_i a_i| <= c  <=>  (s * w) . a <= c for every sign pattern s
         faces = _faces(self.act_dim, (-1.0, 1.0))
@@ -150,6 +154,7 @@ class MaxPower(_WeightedL1):
     """
 
     name = "max_power"
+    _pushing_only = True
 
     def _excess(self, w, actions):
         return B.maximum(w * actions, 0.0).sum(-1) - self.bound
@@ -158,21 +163,6 @@ class MaxPower(_WeightedL1):
         pushing = (w * actions) > 0
         w_eff = B.where(pushing, abs(w), B.as_like(0.0, actions))
         return _dispatch(actions, w_eff, self.bound)
-
-    @property
-    def float32_rows(self) -> F32.RowKernels:
-        return F32.RowKernels(self._float32_feasible, self._float32_project)
-
-    def _float32_feasible(self, w, actions):
-        from acgym.constraints import _float32_kernels as K
-
-        return K.max_power_feasible(w, actions, np.float32(self.bound))
-
-    def _float32_project(self, w, actions):
-        from acgym.constraints import _float32_kernels as K
-
-        return K.shrink_weighted_l1(actions, K.max_power_weights(w, actions),
-                                      np.float32(self.bound))
 
     def _qp_rows(self, w_row):
         # sum_i max(w_i a_i, 0) <= c  <=>  sum_{i in S} w_i a_i <= c for every subset S
