@@ -48,6 +48,10 @@ class TaskSpec:
     obs_indices: tuple[int, ...]
     """Observation entries the constraint reads (empty when none)."""
     build: Callable[..., Constraint] = field(repr=False, compare=False)
+    score: str = "return"
+    """What the paper's return column reports for this task, and so what every evaluation's
+    ``score`` is: ``"success"`` (the success rate, Maze2d) or ``"return"`` (the mean episode
+    return; Wipe too, although its env also reports ``info["success"]``)."""
 
     def make_constraint(self, bound=None) -> Constraint:
         """The constraint at ``bound`` (default: the paper's)."""
@@ -74,9 +78,10 @@ TASKS: dict[str, TaskSpec] = {
     spec.id: spec
     for spec in (
         TaskSpec("ACIL/Maze2d-MB-v0", "M+B", "ACIL/Maze2d-v0", "box", 0.1,
-                 "|a_i| <= 0.1", (), lambda b: Box(2, b)),
+                 "|a_i| <= 0.1", (), lambda b: Box(2, b), score="success"),
         TaskSpec("ACIL/Maze2d-MO-v0", "M+O", "ACIL/Maze2d-v0", "orthoplex", 0.5,
-                 "|vx a_1| + |vy a_2| <= 0.5", (2, 3), lambda b: Orthoplex(2, (2, 3), b)),
+                 "|vx a_1| + |vy a_2| <= 0.5", (2, 3), lambda b: Orthoplex(2, (2, 3), b),
+                 score="success"),
         TaskSpec("ACIL/Hopper-HB-v0", "H+B", "ACIL/Hopper-v0", "box", 0.9,
                  "|a_i| <= 0.9", (), lambda b: Box(3, b)),
         TaskSpec("ACIL/Hopper-HM-v0", "H+M", "ACIL/Hopper-v0", "max_power", 10.0,
@@ -108,6 +113,25 @@ def get_task(name: str) -> TaskSpec:
     raise UnknownTaskError(
         f"unknown task {name!r}; known ids: {sorted(TASKS)}; labels: {sorted(_BY_LABEL)}"
     )
+
+
+def score_metric(task: str | gym.Env) -> str | None:
+    """``"success"`` or ``"return"``: what a benchmark task's ``score`` reports
+    (:attr:`TaskSpec.score`).
+
+    ``task`` is a task id or label, a base env id, or an env made from one of them (read from
+    its ``spec.id``). None for anything else: the caller then scores by success where the env
+    reports it and by return otherwise.
+    """
+    if isinstance(task, gym.Env):
+        spec = getattr(task, "spec", None)
+        task = getattr(spec, "id", None)
+        if task is None:
+            return None
+    if task in TASKS or task in _BY_LABEL:
+        return get_task(task).score
+    scores = {spec.score for spec in TASKS.values() if spec.base_id == task}
+    return scores.pop() if len(scores) == 1 else None
 
 
 def make_constrained_env(task: str, bound=None, mode: str = "project",

@@ -24,6 +24,7 @@ import numpy as np
 
 from acgym.dtw import MinMaxNormalizer, d_dtw_rollouts, metric_normalizer
 from acgym.errors import ACILError
+from acgym.tasks import score_metric
 from baselines.inference import deterministic_actor
 
 #: Seed offset used by the learners' periodic evaluation, so that evaluation episodes are
@@ -44,6 +45,9 @@ class EvalResult:
         projection_rate: fraction of all executed actions that the wrapper projected.
         rollouts: ``n`` observation sequences, each ``(T_k + 1, obs_dim)``.
         seeds: ``(n,)`` the reset seed of each episode.
+        score_metric: ``"success"`` or ``"return"``, what :attr:`score` reports (the task's
+            :attr:`acgym.tasks.TaskSpec.score`); None: the success rate where the env reports
+            success, else the mean return.
     """
 
     returns: np.ndarray
@@ -53,6 +57,7 @@ class EvalResult:
     projection_rate: float
     rollouts: list[np.ndarray] = field(repr=False, default_factory=list)
     seeds: np.ndarray | None = None
+    score_metric: str | None = None
 
     @property
     def n_episodes(self) -> int:
@@ -61,8 +66,10 @@ class EvalResult:
 
     @property
     def score(self) -> float:
-        """The paper's "return" column: the success rate where the env reports success
-        (Maze2d), else the mean return."""
+        """The paper's "return" column: the success rate on Maze2d, the mean return on the
+        other tasks (:attr:`score_metric`)."""
+        if self.score_metric == "return":
+            return float(np.mean(self.returns))
         if self.successes is not None:
             return float(np.mean(self.successes))
         return float(np.mean(self.returns))
@@ -164,6 +171,7 @@ def evaluate_policy(
     actor = deterministic_actor(policy) if deterministic else None
     own_env = not isinstance(task, gym.Env)
     env = make_eval_env(task)
+    metric = score_metric(task if own_env else env)
     returns, lengths, succ, rollouts = [], [], [], []
     has_success = True
     n_proj = n_steps = 0
@@ -223,4 +231,5 @@ def evaluate_policy(
         projection_rate=n_proj / max(n_steps, 1),
         rollouts=rollouts,
         seeds=np.arange(int(seed), int(seed) + int(n_episodes)),
+        score_metric=metric,
     )

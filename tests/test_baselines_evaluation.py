@@ -8,7 +8,7 @@ import torch
 
 import acgym.datasets as d
 from acgym.errors import UnknownTaskError
-from baselines.evaluation import evaluate_policy
+from baselines.evaluation import EvalResult, evaluate_policy
 
 torch.set_num_threads(1)
 
@@ -69,6 +69,21 @@ def test_no_success_key_gives_none():
     res = evaluate_policy(ConstantPolicy([0.0, 0.0, 0.0]), "H+B", n_episodes=1, max_steps=5)
     assert res.successes is None and res.score == float(res.returns[0])
     assert np.isnan(res.summary()["success_mean"])
+
+
+def test_wipe_scores_the_return_although_it_reports_success():
+    # the paper's Wipe column is the return; Wipe's info["success"] (a clean table) is kept
+    res = evaluate_policy(ConstantPolicy(np.zeros(6)), "W+B", n_episodes=1, max_steps=5)
+    assert res.successes is not None and res.score_metric == "return"
+    assert res.score == float(res.returns[0]) and res.summary()["score"] == res.score
+
+
+def test_an_env_outside_the_benchmark_scores_success_where_it_reports_it():
+    res = EvalResult(returns=np.array([3.0, 5.0]), lengths=np.array([1, 1]),
+                     successes=np.array([0.0, 1.0]), d_dtw=None, projection_rate=0.0)
+    assert res.score_metric is None and res.score == 0.5
+    res.score_metric = "return"
+    assert res.score == 4.0
 
 
 def test_errors(maze):

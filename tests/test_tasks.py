@@ -70,3 +70,25 @@ def test_sb3_trains_a_few_hundred_steps(env_id):
     model.learn(256)
     assert model.num_timesteps >= 256
     env.close()
+
+
+@pytest.mark.parametrize(("task", "metric"), [
+    ("M+B", "success"), ("ACIL/Maze2d-MO-v0", "success"), ("ACIL/Maze2d-v0", "success"),
+    ("H+M", "return"), ("HC+O", "return"), ("W+B", "return"), ("W+L", "return"),
+    ("ACIL/Wipe-v0", "return"), ("Pendulum-v1", None),
+])
+def test_score_metric_is_the_papers_column(task, metric):
+    assert acgym.tasks.score_metric(task) == metric
+
+
+def test_score_metric_reads_a_made_envs_id():
+    env = gym.make("ACIL/Maze2d-MB-v0")
+    try:
+        assert acgym.tasks.score_metric(env) == "success"
+    finally:
+        env.close()
+    env = gym.make("Pendulum-v1")
+    try:
+        assert acgym.tasks.score_metric(env) is None
+    finally:
+        env.close()
