@@ -79,11 +79,22 @@ def test_estimates_come_from_the_records_or_finished_cells():
     p = load_protocol("table1")
     assert estimate_minutes(p, Cell("dtwil", "M+B", 0), {}) == 90
     assert estimate_minutes(p, Cell("dtwil", "W+B", 0), {}) == 380  # extrapolated, on record
-    wipe = Cell("learner", "W+B", 0, "gail", "original")
-    assert estimate_minutes(p, wipe, {}) is None  # never measured
     cell = Cell("learner", "H+B", 0, "gail", "original")
     costs = tomllib.loads((Path(__file__).parents[1] / "acil/costs.toml").read_text())
     recorded = costs["learners"]["gail"]
+    # Wipe: the record plus the simulator over 50K training steps, 5 validation evaluations
+    # of 5 episodes and 20 test episodes, each 500 steps
+    ms = costs["wipe"]["ms_per_step"]
+    wipe = Cell("learner", "W+B", 0, "gail", "original")
+    assert estimate_minutes(p, wipe, {}) == pytest.approx(
+        recorded + (50_000 + (5 * 5 + 20) * 500) * ms / 60_000)
+    wipe_bc = Cell("learner", "W+L2", 0, "bc", "original")  # 10 evaluations, no env steps
+    assert estimate_minutes(p, wipe_bc, {}) == pytest.approx(
+        costs["learners"]["bc"] + (10 * 5 + 20) * 500 * ms / 60_000)
+    # a finished Wipe cell of the method replaces the estimate
+    wb = {Cell("learner", "W+B", 0, "bc", "original"): {"wall_time_s": 593.0}}
+    assert estimate_minutes(p, wipe_bc, wb) == pytest.approx(593 / 60)
+    assert estimate_minutes(p, Cell("learner", "W+B", 0, "nope", "original"), {}) is None
     assert estimate_minutes(p, cell, {}) == recorded  # no H+B cell yet: the record
     finished = {Cell("learner", "H+M", 1, "gail", "original"): {"wall_time_s": 600.0}}
     assert estimate_minutes(p, cell, finished) == 10  # same method on the same env family
@@ -224,7 +235,8 @@ def test_plan_only_runs_nothing(tmp_path, capsys):
 
     assert main(["reproduce", "table1", "--out", str(tmp_path / "t"), "--plan"]) == 0
     out = capsys.readouterr().out
-    assert "504 cells" in out and "unknown cost" in out
+    # every cell has an estimate, Wipe's learners included (acil/costs.toml [wipe])
+    assert "504 cells" in out and "unknown cost" not in out and "to run:" in out
     assert not (tmp_path / "t").exists()
 
 

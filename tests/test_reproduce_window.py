@@ -41,7 +41,7 @@ def test_the_rule_played_forward_starts_what_fits_and_defers_what_reads_a_deferr
     assert started == ["A", "C"] and deferred == ["D"]
 
 
-def test_the_time_left_of_a_cell_counts_its_checkpoint(tmp_path):
+def test_the_time_left_of_a_cell_counts_its_checkpoint(tmp_path, monkeypatch):
     p = load_protocol("table1")
     dtwil = Cell("dtwil", "M+B", 0)
     assert run_module.CallEstimates(p, tmp_path, {}).expected(dtwil) == 90  # acil/costs.toml
@@ -51,8 +51,9 @@ def test_the_time_left_of_a_cell_counts_its_checkpoint(tmp_path):
     assert run_module.CallEstimates(p, tmp_path, {}).expected(dtwil) == 90  # no checkpoint: a log
     (episodes.parent / "state.json").write_text("{}")
     assert run_module.CallEstimates(p, tmp_path, {}).expected(dtwil) == pytest.approx(45)
-    wipe = Cell("learner", "W+B", 0, "gail", "original")
-    assert run_module.CallEstimates(p, tmp_path, {}).expected(wipe) is None
+    unknown = Cell("learner", "W+B", 0, "gail", "original")
+    monkeypatch.setattr(run_module, "_recorded_costs", lambda: {"learners": {}})
+    assert run_module.CallEstimates(p, tmp_path, {}).expected(unknown) is None
 
 
 def _tiny(tmp_path, monkeypatch, minutes=None, wall_s=0.0):

@@ -252,8 +252,9 @@ def estimate_minutes(protocol: Protocol, cell: Cell, finished: dict[Cell, dict])
     """Expected wall clock of ``cell`` (minutes): the median of finished cells of the same
     task, method and data in this output folder, else of the same method on the same env
     family (:func:`finished_minutes`), else the recorded cost (``acil/costs.toml``) scaled to
-    the protocol's budget; None when nothing is known (a Wipe learner before its first cell:
-    the learners' records are of the MuJoCo and Maze2d tasks)."""
+    the protocol's budget (a Wipe learner: plus Wipe's simulator time, :func:`wipe_sim_minutes`,
+    since the learners' records are of the MuJoCo and Maze2d tasks); None when nothing is
+    known."""
     minutes = finished_minutes(protocol, cell, finished)
     if minutes is not None:
         return minutes
@@ -261,13 +262,29 @@ def estimate_minutes(protocol: Protocol, cell: Cell, finished: dict[Cell, dict])
     if cell.kind == "dtwil":
         minutes = costs.get("dtwil", {}).get(cell.task)
         return None if minutes is None else minutes * protocol.env_steps / 50_000
-    if protocol.family(cell.task) == "wipe":
-        return None
     minutes = costs.get("learners", {}).get(cell.method)
     if minutes is None:
         return None
     scale = protocol.bc_batches / 10_000 if cell.method == "bc" else protocol.env_steps / 50_000
+    if protocol.family(cell.task) == "wipe":
+        sim = wipe_sim_minutes(protocol, cell, costs.get("wipe", {}))
+        return None if sim is None else minutes * scale + sim
     return minutes * scale
+
+
+def wipe_sim_minutes(protocol: Protocol, cell: Cell, wipe: dict[str, float]) -> float | None:
+    """Minutes of Wipe simulator time in a learner ``cell``: its training env steps (none for
+    BC) and full-length validation and test episodes, at ``wipe["ms_per_step"]``
+    (``acil/costs.toml``); None without that record."""
+    if "ms_per_step" not in wipe or "episode_steps" not in wipe:
+        return None
+    ev = protocol.evaluation(cell.task)
+    if cell.method == "bc":
+        train, evaluations = 0, protocol.bc_batches // ev.bc_eval_every
+    else:
+        train, evaluations = protocol.env_steps, protocol.env_steps // ev.eval_every
+    episodes = evaluations * ev.validation_episodes + ev.test_episodes
+    return (train + episodes * wipe["episode_steps"]) * wipe["ms_per_step"] / 60_000
 
 
 def format_minutes(minutes: float | None) -> str:
