@@ -398,6 +398,20 @@ def test_lost_surrogates_are_made_again_and_must_be_the_recorded_ones(grid, tmp_
     assert json.loads((dest / "dtwil/M-B/seed0/result.json").read_text()) == dtwil_result
 
 
+def test_a_lost_surrogate_file_is_made_again_when_its_cell_is_asked_for(grid, tmp_path):
+    from acil.reproduce.cells import content_hash
+
+    path, out, _ = grid
+    original = content_hash(out / "dtwil/M-B/seed0/surrogate.hdf5")
+    dest = _exported_without(grid, tmp_path, "runs/M-B/gaifo/surrogate/seed0")
+    lines = []
+    statuses = reproduce(str(path), dest, only=["dtwil"], log=lines.append)
+    assert [(s["cell"].name, s["status"]) for s in statuses] == [
+        ("M+B DTWIL surrogates seed 0", "done")]  # no reader waits for it: asked for itself
+    assert any("runs again: M+B DTWIL surrogates seed 0" in line for line in lines)
+    assert content_hash(dest / "dtwil/M-B/seed0/surrogate.hdf5") == original
+
+
 def test_regenerated_surrogates_that_differ_are_refused(grid, tmp_path):
     path, _, _ = grid
     dest = _exported_without(grid, tmp_path, "runs/M-B/gaifo/surrogate/seed0")

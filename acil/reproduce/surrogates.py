@@ -41,10 +41,10 @@ class SurrogateMismatchError(ACILError):
 
 def lost_surrogates(out: str | os.PathLike, cells: Sequence[Cell],
                     finished: dict[Cell, dict]) -> list[Cell]:
-    """The finished DTWIL cells whose ``surrogate.hdf5`` is missing from ``out`` and that an
-    unfinished cell among ``cells`` reads (in ``cells``' order)."""
-    waiting = {c.needs() for c in cells if c not in finished} - {None}
-    return [c for c in cells if c.kind == "dtwil" and c in finished and c in waiting
+    """The finished DTWIL cells among ``cells`` whose ``surrogate.hdf5`` is missing from
+    ``out`` (in ``cells``' order): a cell is selected when it is asked for (``dtwil``) or
+    when a selected cell reads it, and either way its dataset is part of its result."""
+    return [c for c in cells if c.kind == "dtwil" and c in finished
             and not (Path(out) / c.folder / SURROGATE_FILE).exists()]
 
 
