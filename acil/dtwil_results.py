@@ -105,7 +105,8 @@ def bc_settings(args) -> dict:
 
 def surrogate_score(returns, success_rate: bool) -> float:
     """The score of surrogate trajectories of returns ``returns`` ``(N,)``: their mean return,
-    or for a success-rate task (Maze2d, sparse reward) the share with a positive return."""
+    or for a success-rate task (:attr:`acgym.tasks.TaskSpec.score`: Maze2d, whose sparse
+    reward is 1 at the goal) the share with a positive return."""
     returns = np.asarray(returns, dtype=float)
     return float(np.mean(returns > 0)) if success_rate else float(np.mean(returns))
 
@@ -130,8 +131,7 @@ def evaluate_run(run_dir, experts, n_batches: int = DEFAULT_BC_BATCHES,
     out = {"run": str(run_dir), "seed": seed, "task": task,
            "env_steps": state["run"]["env_steps"]}
     sur_returns = np.array([np.sum(t.rews) for t in surrogate.trajectories])
-    maze = spec.base_id == "ACIL/Maze2d-v0"
-    out["surrogate_score"] = surrogate_score(sur_returns, success_rate=maze)
+    out["surrogate_score"] = surrogate_score(sur_returns, spec.score == "success")
     for name, demos in (("projected_bc", experts), ("dtwil_bc", surrogate.trajectories)):
         summary = bc_summary(env, demos, seed, n_batches, episodes, experts, normalizer)
         out[f"{name}_score"] = summary["score"]

@@ -132,14 +132,14 @@ def run_dtwil_cell(protocol: Protocol, cell: Cell, out: Path, progress: bool = F
                      f"{cell.task} dtwil", experts_source=source)
     history = result.state.history
     wall = float(sum(h["fit_seconds"] + h["align_seconds"] for h in history))
-    maze = acgym.get_task(cell.task).base_id == "ACIL/Maze2d-v0"
+    success_rate = acgym.get_task(cell.task).score == "success"
     returns = [float(np.sum(t.rews)) for t in result.surrogates.values()]
     finite = [d for d in result.best_dtw if math.isfinite(d)]
     payload = {
         "cell": {"kind": "dtwil", "task": cell.task, "seed": cell.seed},
         "env_steps": int(result.state.env_steps), "iterations": int(result.state.iteration),
         "n_demos": len(experts), "n_surrogates": len(result.surrogates),
-        "surrogate_score": surrogate_score(returns, success_rate=maze) if returns else None,
+        "surrogate_score": surrogate_score(returns, success_rate) if returns else None,
         "surrogate_return_mean": float(np.mean(returns)) if returns else None,
         "best_dtw_mean": float(np.mean(finite)) if finite else None,
         "episode_lengths": [int(h["steps"]) for h in history],
