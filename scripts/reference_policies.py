@@ -10,7 +10,7 @@ and ``d_DTW`` to the task's expert demos are computed exactly as a ``table1`` ce
 * ``random``: uniform over the action space (seeded), projected like any other action.
 
 Nothing is chosen from these episodes, so they may run on a protocol's test starts (the
-default, ``table1-v1``'s ``test_seed``).
+default: each task's ``test_seed`` in ``--protocol``, ``table1`` unless named).
 
 Example:
     python scripts/reference_policies.py --task W+B W+L2 --episodes 20 --out FILE.json
@@ -20,17 +20,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 
 import numpy as np
 
 import acgym
 from acgym.errors import ACILError
-from acil.compare.config import EXPERT_DATASETS
+from acgym.io_utils import atomic_path
+from acil.compare.data import expert_source
+from acil.protocol import load_protocol
 from baselines.evaluation import evaluate_policy
-
-TABLE1_TEST_SEED = 2_000_000
 
 
 class ZeroPolicy:
@@ -67,12 +66,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--policy", nargs="+", default=["zero", "random"],
                         choices=["zero", "random"])
     parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=TABLE1_TEST_SEED,
-                        help="reset seed of the first episode (default: table1-v1's test starts)")
+    parser.add_argument("--protocol", default="table1",
+                        help="protocol whose test starts are used (name or path)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="reset seed of the first episode (default: the protocol's "
+                             "test_seed of the task)")
     parser.add_argument("--out", help="write the rows as JSON here")
     args = parser.parse_args(argv)
     try:
         specs = [acgym.get_task(t) for t in args.task]
+        protocol = load_protocol(args.protocol)
     except ACILError as exc:
         parser.exit(2, f"error: {exc}\n")
     if args.episodes < 1:
@@ -84,27 +87,26 @@ def main(argv: list[str] | None = None) -> int:
     print("| task | policy | score | return | length | projected | d_DTW |")
     print("|---|---|---|---|---|---|---|")
     for spec in specs:
-        demos = EXPERT_DATASETS[spec.base_id]
+        demos = expert_source(spec.label)
+        seed = protocol.evaluation(spec.label).test_seed if args.seed is None else args.seed
         for name in args.policy:
             env = gym.make(spec.id)
             try:
-                policy = make_policy(name, env, args.seed)
-                result = evaluate_policy(policy, env, n_episodes=args.episodes, seed=args.seed,
+                policy = make_policy(name, env, seed)
+                result = evaluate_policy(policy, env, n_episodes=args.episodes, seed=seed,
                                          expert_trajectories=demos)
             finally:
                 env.close()
             s = result.summary()
             row = {"task": spec.label, "policy": name, "episodes": args.episodes,
-                   "seed": args.seed, **s}
+                   "seed": seed, **s}
             rows.append(row)
             print(f"| {spec.label} | {name} | {s['score']:.3g} | {s['return_mean']:.1f} ± "
                   f"{s['return_std']:.1f} | {s['length_mean']:.0f} | "
                   f"{s['projection_rate']:.0%} | {s['d_dtw_mean']:.1f} |", flush=True)
     if args.out:
-        tmp = f"{args.out}.tmp"
-        with open(tmp, "w") as f:
+        with atomic_path(args.out) as tmp, open(tmp, "w") as f:
             json.dump(rows, f, indent=1)
-        os.replace(tmp, args.out)
     return 0
 
 
