@@ -127,13 +127,30 @@ def _cmd_bc(args) -> int:
 
 
 def _cmd_evaluate(args) -> int:
-    from baselines.bc import BC
+    from acgym.io_utils import atomic_path
+    from acil.render import load_policy
     from baselines.evaluation import evaluate_policy
 
-    policy = BC.load_policy(args.policy, device="cpu")
+    if args.episodes < 1:
+        raise ACILError(f"--episodes must be >= 1, got {args.episodes}")
+    get_task_id(args.task)
+    if args.out and Path(args.out).is_dir():
+        raise ACILError(f"--out {args.out} is a folder; give a JSON file's path")
+    policy = load_policy(args.policy)
     result = evaluate_policy(policy, args.task, n_episodes=args.episodes, seed=args.seed,
                              expert_trajectories=args.experts)
-    print(json.dumps(result.summary(), indent=1))
+    summary = {**result.summary(), "ends": result.end_counts()}
+    print(json.dumps(summary, indent=1))
+    if args.out:
+        per_episode = {"seeds": result.seeds.tolist(), "returns": result.returns.tolist(),
+                       "lengths": result.lengths.tolist(), "ends": list(result.ends),
+                       "successes": None if result.successes is None
+                       else result.successes.tolist(),
+                       "d_dtw": None if result.d_dtw is None else result.d_dtw.tolist()}
+        with atomic_path(args.out) as tmp, open(tmp, "w") as f:
+            json.dump({"policy": str(args.policy), "task": args.task, **summary,
+                       "per_episode": per_episode}, f, indent=1)
+        print(f"wrote {args.out}")
     return 0
 
 
@@ -277,12 +294,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_bc)
 
     p = sub.add_parser("evaluate", help="evaluate a policy on a constrained task")
-    p.add_argument("--policy", required=True, help="policy .zip (acil bc), or a BC saved whole "
-                   "(BC.save)")
+    p.add_argument("--policy", required=True, help="policy .zip (acil bc), a BC saved whole "
+                   "(BC.save), or a learner's best_model.zip / final_model.zip")
     p.add_argument("--task", required=True)
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--seed", type=int, default=10_000, help="episode k resets with seed+k")
     p.add_argument("--experts", default=None, help="expert dataset for d_DTW")
+    p.add_argument("--out", default=None, help="also write the summary and every episode "
+                   "(return, length, how it ended, d_DTW) to this JSON file")
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("render", help="side-by-side video of policies (and the expert) on a "

@@ -48,6 +48,11 @@ class EvalResult:
         score_metric: ``"success"`` or ``"return"``, what :attr:`score` reports (the task's
             :attr:`acgym.tasks.TaskSpec.score`); None: the success rate where the env reports
             success, else the mean return.
+        ends: ``n`` strings, how each episode ended: ``"terminated"``, ``"truncated"`` (the
+            env's time limit) or ``"max_steps"`` (``evaluate_policy``'s own limit); a
+            termination is followed by the boolean ``info`` entries that were true on its last
+            step, e.g. ``"terminated: arm_contact, joint_limit"`` on Wipe
+            (:func:`episode_end`).
     """
 
     returns: np.ndarray
@@ -58,6 +63,7 @@ class EvalResult:
     rollouts: list[np.ndarray] = field(repr=False, default_factory=list)
     seeds: np.ndarray | None = None
     score_metric: str | None = None
+    ends: list[str] = field(default_factory=list)
 
     @property
     def n_episodes(self) -> int:
@@ -89,6 +95,27 @@ class EvalResult:
         out["score"] = self.score
         out["projection_rate"] = float(self.projection_rate)
         return out
+
+    def end_counts(self) -> dict[str, int]:
+        """How many episodes ended each way (:attr:`ends`), most frequent first."""
+        counts: dict[str, int] = {}
+        for end in self.ends:
+            counts[end] = counts.get(end, 0) + 1
+        return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def episode_end(terminated: bool, truncated: bool, info: dict) -> str:
+    """How an episode ended, from its last ``step``: ``"terminated"`` plus the names of the
+    ``info`` entries that are boolean and true (the env's own reasons, such as Wipe's
+    ``arm_contact`` and ``joint_limit``, or ``success``), ``"truncated"``, or ``"max_steps"``
+    when neither (the caller stopped it)."""
+    if terminated:
+        reasons = sorted(k for k, v in info.items()
+                         if isinstance(v, (bool, np.bool_)) and v and k != "TimeLimit.truncated")
+        return "terminated" + (f": {', '.join(reasons)}" if reasons else "")
+    if truncated:
+        return "truncated"
+    return "max_steps"
 
 
 def _expert_states(expert_trajectories: Any) -> list[np.ndarray]:
@@ -172,7 +199,7 @@ def evaluate_policy(
     own_env = not isinstance(task, gym.Env)
     env = make_eval_env(task)
     metric = score_metric(task if own_env else env)
-    returns, lengths, succ, rollouts = [], [], [], []
+    returns, lengths, succ, rollouts, ends = [], [], [], [], []
     has_success = True
     n_proj = n_steps = 0
     try:
@@ -204,8 +231,10 @@ def evaluate_policy(
                     ep_succ = ep_succ or bool(info["success"])
                 else:
                     has_success = False
-                if terminated or truncated or (max_steps is not None and ep_len >= max_steps):
+                stopped = max_steps is not None and ep_len >= max_steps
+                if terminated or truncated or stopped:
                     break
+            ends.append(episode_end(terminated, truncated, info))
             returns.append(ep_ret)
             lengths.append(ep_len)
             succ.append(float(ep_succ))
@@ -232,4 +261,5 @@ def evaluate_policy(
         rollouts=rollouts,
         seeds=np.arange(int(seed), int(seed) + int(n_episodes)),
         score_metric=metric,
+        ends=ends,
     )

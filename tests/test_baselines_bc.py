@@ -3,6 +3,8 @@ the learners' shape (and the older spaces form), input errors."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -167,6 +169,19 @@ def test_cli_passes_bc_settings_and_names_unknown_ones(tmp_path, capsys):
     assert "unknown BC setting(s) ['obs_nois']" in err and "obs_noise" in err
     # what `acil bc` saved (the whole BC) is what `acil evaluate` reads
     assert isinstance(BC.load_policy(out, device="cpu"), ActorCriticPolicy)
+    report = tmp_path / "eval.json"
+    assert main(["evaluate", "--policy", str(out), "--task", "M+B", "--episodes", "2",
+                 "--seed", "7", "--out", str(report)]) == 0
+    printed = json.loads(capsys.readouterr().out.split("wrote")[0])
+    written = json.loads(report.read_text())
+    assert written["ends"] == printed["ends"] and sum(printed["ends"].values()) == 2
+    assert written["per_episode"]["seeds"] == [7, 8]
+    assert len(written["per_episode"]["ends"]) == 2 and printed["n_episodes"] == 2
+    # bad input: one line, exit 2, before any episode runs
+    assert main(["evaluate", "--policy", str(out), "--task", "M+B", "--episodes", "0"]) == 2
+    assert "--episodes must be >= 1" in capsys.readouterr().err
+    assert main(["evaluate", "--policy", str(tmp_path / "none.zip"), "--task", "M+B"]) == 2
+    assert "no such file" in capsys.readouterr().err
 
 
 def test_learn_is_train_by_batches_and_resumes_exactly(maze, tmp_path):

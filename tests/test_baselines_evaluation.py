@@ -8,7 +8,7 @@ import torch
 
 import acgym.datasets as d
 from acgym.errors import UnknownTaskError
-from baselines.evaluation import EvalResult, evaluate_policy
+from baselines.evaluation import EvalResult, episode_end, evaluate_policy
 
 torch.set_num_threads(1)
 
@@ -63,6 +63,25 @@ def test_projected_expert_reaches_goal(maze):
     zero = evaluate_policy(ConstantPolicy([0.0, 0.0]), "M+B", n_episodes=2, seed=0,
                            expert_trajectories=maze)
     assert np.mean(res.d_dtw) < np.mean(zero.d_dtw)
+
+
+def test_episode_ends_name_the_envs_own_reasons():
+    # a held-still Hopper falls (terminated, no boolean info of its own); a step limit stops
+    res = evaluate_policy(ConstantPolicy([0.0, 0.0, 0.0]), "H+B", n_episodes=2, seed=3)
+    assert res.ends == ["terminated", "terminated"] and res.lengths.max() < 1000
+    assert res.end_counts() == {"terminated": 2}
+    stopped = evaluate_policy(ConstantPolicy([0.0, 0.0, 0.0]), "H+B", n_episodes=1, max_steps=5)
+    assert stopped.ends == ["max_steps"]
+    # the reasons are the boolean info entries that are true on the last step, sorted
+    info = {"arm_contact": True, "joint_limit": np.bool_(True), "success": False,
+            "wiped_fraction": 0.4, "TimeLimit.truncated": True, "acgym": {"projected": True}}
+    assert episode_end(True, False, info) == "terminated: arm_contact, joint_limit"
+    assert episode_end(True, False, {"success": True}) == "terminated: success"
+    assert episode_end(False, True, info) == "truncated"
+    res = EvalResult(returns=np.zeros(3), lengths=np.ones(3, dtype=int), successes=None,
+                     d_dtw=None, projection_rate=0.0,
+                     ends=["truncated", "terminated: success", "truncated"])
+    assert list(res.end_counts().items()) == [("truncated", 2), ("terminated: success", 1)]
 
 
 def test_no_success_key_gives_none():

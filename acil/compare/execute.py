@@ -513,7 +513,8 @@ def _execute_claimed(spec: RunSpec, config: CompareConfig, extra: dict[str, Any]
                                   "successes": None if final.successes is None
                                   else final.successes.tolist(),
                                   "d_dtw": None if final.d_dtw is None else final.d_dtw.tolist(),
-                                  "lengths": final.lengths.tolist()},
+                                  "lengths": final.lengths.tolist(),
+                                  "ends": list(final.ends)},
             "final_seed": final_seed,
             "wall_time_s": before + time.time() - t0,
             "eval_time_s": {"validation": out["eval_seconds"], "test": final_seconds},
