@@ -142,11 +142,7 @@ def _cmd_evaluate(args) -> int:
     summary = {**result.summary(), "ends": result.end_counts()}
     print(json.dumps(summary, indent=1))
     if args.out:
-        per_episode = {"seeds": result.seeds.tolist(), "returns": result.returns.tolist(),
-                       "lengths": result.lengths.tolist(), "ends": list(result.ends),
-                       "successes": None if result.successes is None
-                       else result.successes.tolist(),
-                       "d_dtw": None if result.d_dtw is None else result.d_dtw.tolist()}
+        per_episode = {"seeds": result.seeds.tolist(), **result.per_episode()}
         with atomic_path(args.out) as tmp, open(tmp, "w") as f:
             json.dump({"policy": str(args.policy), "task": args.task, **summary,
                        "per_episode": per_episode}, f, indent=1)

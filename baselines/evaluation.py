@@ -15,6 +15,7 @@ Example:
 from __future__ import annotations
 
 import inspect
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -96,11 +97,18 @@ class EvalResult:
         out["projection_rate"] = float(self.projection_rate)
         return out
 
+    def per_episode(self) -> dict[str, list | None]:
+        """Every episode's ``returns``, ``successes``, ``d_dtw``, ``lengths`` and ``ends`` as
+        plain lists (None for a missing metric), as a cell's ``result.json`` stores them."""
+        return {"returns": self.returns.tolist(),
+                "successes": None if self.successes is None else self.successes.tolist(),
+                "d_dtw": None if self.d_dtw is None else self.d_dtw.tolist(),
+                "lengths": self.lengths.tolist(),
+                "ends": list(self.ends)}
+
     def end_counts(self) -> dict[str, int]:
         """How many episodes ended each way (:attr:`ends`), most frequent first."""
-        counts: dict[str, int] = {}
-        for end in self.ends:
-            counts[end] = counts.get(end, 0) + 1
+        counts = Counter(self.ends)
         return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
@@ -231,8 +239,7 @@ def evaluate_policy(
                     ep_succ = ep_succ or bool(info["success"])
                 else:
                     has_success = False
-                stopped = max_steps is not None and ep_len >= max_steps
-                if terminated or truncated or stopped:
+                if terminated or truncated or (max_steps is not None and ep_len >= max_steps):
                     break
             ends.append(episode_end(terminated, truncated, info))
             returns.append(ep_ret)

@@ -509,12 +509,7 @@ def _execute_claimed(spec: RunSpec, config: CompareConfig, extra: dict[str, Any]
             "best_step": tracker.best_step,
             "best_eval": tracker.best,
             "final": final.summary(),
-            "final_per_episode": {"returns": final.returns.tolist(),
-                                  "successes": None if final.successes is None
-                                  else final.successes.tolist(),
-                                  "d_dtw": None if final.d_dtw is None else final.d_dtw.tolist(),
-                                  "lengths": final.lengths.tolist(),
-                                  "ends": list(final.ends)},
+            "final_per_episode": final.per_episode(),
             "final_seed": final_seed,
             "wall_time_s": before + time.time() - t0,
             "eval_time_s": {"validation": out["eval_seconds"], "test": final_seconds},
