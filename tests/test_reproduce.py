@@ -77,10 +77,10 @@ def test_table1_plan_is_breadth_first_and_filters():
 
 def test_estimates_come_from_the_records_or_finished_cells():
     p = load_protocol("table1")
-    assert estimate_minutes(p, Cell("dtwil", "M+B", 0), {}) == 90
-    assert estimate_minutes(p, Cell("dtwil", "W+B", 0), {}) == 380  # extrapolated, on record
-    cell = Cell("learner", "H+B", 0, "gail", "original")
     costs = tomllib.loads((Path(__file__).parents[1] / "acil/costs.toml").read_text())
+    for task in ("M+B", "W+B"):  # table1-v1's env_steps are the records' 50K: taken as they are
+        assert estimate_minutes(p, Cell("dtwil", task, 0), {}) == costs["dtwil"][task]
+    cell = Cell("learner", "H+B", 0, "gail", "original")
     recorded = costs["learners"]["gail"]
     # Wipe: the record plus the simulator over 50K training steps, 5 validation evaluations
     # of 5 episodes and 20 test episodes, each 500 steps
