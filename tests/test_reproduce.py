@@ -13,7 +13,7 @@ from acgym.errors import ACILError
 from acil.protocol import load_protocol, tomllib
 from acil.reproduce import Cell, ProtocolMismatchError, estimate_minutes, plan, reproduce
 from acil.reproduce import run as run_module
-from acil.reproduce.report import write_report
+from acil.reproduce.report import difference_text, write_report
 from acil.stats import bootstrap_mean_difference
 
 TINY = """
@@ -250,6 +250,16 @@ def test_bootstrap_interval_of_a_difference():
 
     with pytest.raises(ACILError, match=">= 2 values"):
         bootstrap_mean_difference([1.0], [2.0, 3.0])
+
+
+def test_the_bc_against_dtwil_interval_waits_for_three_seeds():
+    # Maze2d scores are success rates (two decimals), the others returns (no decimals)
+    assert difference_text([0.9], [0.8, 0.7], "M+B") == "-"
+    two = difference_text([0.92, 0.86], [0.92, 0.84], "M+B")
+    assert two == "+0.01 (2 seeds; the interval needs 3)"
+    three = difference_text([600.0, 590.0, 610.0], [200.0, 150.0, 180.0], "HC+B")
+    d, lo, hi = bootstrap_mean_difference([600.0, 590.0, 610.0], [200.0, 150.0, 180.0], seed=0)
+    assert three == f"{d:+.0f} [{lo:+.0f}, {hi:+.0f}]" and lo > 0
 
 
 def test_a_failed_dtwil_cell_blocks_what_reads_it(tmp_path, monkeypatch):

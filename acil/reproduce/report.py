@@ -23,6 +23,7 @@ from acil.reproduce.cells import Cell, load_stored, plan
 from acil.reproduce.paper import BC_VS_DTWIL, TABLE1
 from acil.stats import bootstrap_mean_difference
 
+MIN_SEEDS_FOR_INTERVAL = 3  # per side, for the projected-BC-against-DTWIL+BC interval
 CSV_COLUMNS = ("task", "method", "data", "seed", "score", "d_dtw", "env_steps", "wall_s",
                "best_step", "protocol", "commit")
 
@@ -51,6 +52,24 @@ def _fmt_paper(mean_std: Sequence[float] | None, task: str, dtw: bool = False) -
         return "-"
     digits = _digits(task, dtw)
     return f"{mean_std[0]:.{digits}f} ± {mean_std[1]:.{digits}f}"
+
+
+def difference_text(dtwil: Sequence[float], projected: Sequence[float], task: str) -> str:
+    """The tab:bcp difference cell: ``mean(dtwil) - mean(projected)`` over seeds.
+
+    With at least ``MIN_SEEDS_FOR_INTERVAL`` seeds on each side it carries the 95 % percentile
+    bootstrap interval; with two it is the difference alone, since resampling two values per
+    side only spans the few differences they can form and would read as far too certain.
+    """
+    if len(dtwil) < 2 or len(projected) < 2:
+        return "-"
+    digits = _digits(task)
+    if min(len(dtwil), len(projected)) < MIN_SEEDS_FOR_INTERVAL:
+        d = float(np.mean(dtwil) - np.mean(projected))
+        n = min(len(dtwil), len(projected))
+        return f"{d:+.{digits}f} ({n} seeds; the interval needs {MIN_SEEDS_FOR_INTERVAL})"
+    d, lo, hi = bootstrap_mean_difference(dtwil, projected, seed=0)
+    return f"{d:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]"
 
 
 def _paper(task: str, method: str, dtw: bool = False) -> str:
@@ -159,11 +178,7 @@ def render(protocol: Protocol, out: str | os.PathLike, figures: dict[str, str] |
                   "paper: BC | paper: DTWIL |", "|---|---|---|---|---|---|"]
         for t in tasks:
             bc, dt = _values(stored, t, "bc", "original"), _values(stored, t, "bc", "surrogate")
-            diff = "-"
-            if len(bc) >= 2 and len(dt) >= 2:
-                d, lo, hi = bootstrap_mean_difference(dt, bc, seed=0)
-                digits = _digits(t)
-                diff = f"{d:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]"
+            diff = difference_text(dt, bc, t)
             paper = BC_VS_DTWIL.get(t)
             pb = _fmt_paper(None if paper is None else paper[0], t)
             pd = _fmt_paper(None if paper is None else paper[1], t)
