@@ -64,9 +64,9 @@ def difference_text(dtwil: Sequence[float], projected: Sequence[float], task: st
     if len(dtwil) < 2 or len(projected) < 2:
         return "-"
     digits = _digits(task)
-    if min(len(dtwil), len(projected)) < MIN_SEEDS_FOR_INTERVAL:
+    n = min(len(dtwil), len(projected))
+    if n < MIN_SEEDS_FOR_INTERVAL:
         d = float(np.mean(dtwil) - np.mean(projected))
-        n = min(len(dtwil), len(projected))
         return f"{d:+.{digits}f} ({n} seeds; the interval needs {MIN_SEEDS_FOR_INTERVAL})"
     d, lo, hi = bootstrap_mean_difference(dtwil, projected, seed=0)
     return f"{d:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]"
