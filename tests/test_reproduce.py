@@ -240,6 +240,13 @@ def test_plan_only_runs_nothing(tmp_path, capsys):
     assert not (tmp_path / "t").exists()
 
 
+@pytest.mark.parametrize("minutes, text", [
+    (None, "?"), (0.5, "30 s"), (0.999, "1 min"), (12.4, "12 min"), (59.7, "1 h 0 min"),
+    (200.0, "3 h 20 min"), (539.7, "9 h 0 min")])
+def test_durations_read_in_whole_units(minutes, text):
+    assert run_module.format_minutes(minutes) == text
+
+
 def test_bootstrap_interval_of_a_difference():
     d, lo, hi = bootstrap_mean_difference([3.0, 4.0, 5.0], [1.0, 1.5, 2.0], seed=0)
     assert d == pytest.approx(2.5) and lo < d < hi and lo > 0

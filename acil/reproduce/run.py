@@ -291,11 +291,12 @@ def format_minutes(minutes: float | None) -> str:
     """``"3 h 20 min"``, ``"12 min"``, ``"40 s"`` or ``"?"``."""
     if minutes is None:
         return "?"
-    if minutes < 1:
+    if round(minutes * 60) < 60:
         return f"{minutes * 60:.0f} s"
-    if minutes < 60:
-        return f"{minutes:.0f} min"
-    return f"{int(minutes // 60)} h {minutes % 60:.0f} min"
+    whole = round(minutes)  # rounded once, so 539.7 reads "9 h 0 min", never "8 h 60 min"
+    if whole < 60:
+        return f"{whole} min"
+    return f"{whole // 60} h {whole % 60} min"
 
 
 def checkpoint_progress(protocol: Protocol, cell: Cell,
