@@ -197,6 +197,25 @@ def test_a_changed_setting_of_a_stored_cell_is_refused(grid, tmp_path):
         reproduce(str(path), copy, log=lambda *_: None)
 
 
+def test_estimates_learn_from_finished_cells_outside_the_selection(grid, tmp_path):
+    import shutil
+
+    path, out, _ = grid
+    p = load_protocol(str(path))
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    bc = Cell("learner", "M+B", 0, "bc", "original")
+    gaifo = Cell("learner", "M+B", 0, "gaifo", "original")
+    basis = run_module.estimate_basis(p, copy, {})  # as for --only dtwil: none selected is done
+    assert set(basis) == set(plan(p)) and basis[bc]["wall_time_s"] > 0
+    assert estimate_minutes(p, bc, basis) == pytest.approx(basis[bc]["wall_time_s"] / 60)
+    result = copy / gaifo.folder / "result.json"
+    payload = json.loads(result.read_text())
+    payload["provenance"]["settings"]["budget"] = "other"
+    result.write_text(json.dumps(payload))
+    assert gaifo not in run_module.estimate_basis(p, copy, {})  # left out, refused when run
+
+
 def test_the_report_renders_the_tables(grid, tmp_path):
     path, out, _ = grid
     (tmp_path / "docs").mkdir()

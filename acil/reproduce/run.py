@@ -398,9 +398,27 @@ def running_cells(protocol: Protocol, cells: Sequence[Cell], out: Path,
     return lines
 
 
+def estimate_basis(protocol: Protocol, out: Path, finished: dict[Cell, dict]) -> dict[Cell, dict]:
+    """The finished cells the estimates learn from: ``finished`` (the selected cells, checked)
+    and every other finished cell of the protocol in ``out`` that passes the same check, so a
+    call with ``--only`` (seed 1, say) is estimated from the cells outside it (seed 0's)."""
+    basis = dict(finished)
+    for cell in plan(protocol, None):
+        if cell in basis or (stored := load_stored(out, cell)) is None:
+            continue
+        try:
+            check_stored(protocol, cell, stored)
+        except ProtocolMismatchError:
+            continue  # refused when that cell is selected, not here
+        basis[cell] = stored
+    return basis
+
+
 def plan_table(protocol: Protocol, cells: Sequence[Cell], finished: dict[Cell, dict],
-               workers: int) -> str:
-    """The grid's plan, one line per stage and method: cells, finished, estimated cost."""
+               workers: int, basis: dict[Cell, dict] | None = None) -> str:
+    """The grid's plan, one line per stage and method: cells, finished, estimated cost
+    (estimated from ``basis``, :func:`estimate_basis`; by default ``finished``)."""
+    basis = finished if basis is None else basis
     rows: dict[tuple[str, str], list[Cell]] = {}
     for cell in cells:
         key = (cell.stage, "DTWIL surrogates" if cell.kind == "dtwil"
@@ -412,7 +430,7 @@ def plan_table(protocol: Protocol, cells: Sequence[Cell], finished: dict[Cell, d
     total, unknown = 0.0, 0
     for (stage, what), group in rows.items():
         todo = [c for c in group if c not in finished]
-        est = [estimate_minutes(protocol, c, finished) for c in todo]
+        est = [estimate_minutes(protocol, c, basis) for c in todo]
         known = sum(e for e in est if e is not None)
         unknown += sum(e is None for e in est)
         total += known
@@ -427,14 +445,17 @@ def plan_table(protocol: Protocol, cells: Sequence[Cell], finished: dict[Cell, d
 
 
 def window_plan(protocol: Protocol, cells: Sequence[Cell], out: Path,
-                finished: dict[Cell, dict], workers: int, time_limit: float) -> list[str]:
+                finished: dict[Cell, dict], workers: int, time_limit: float,
+                basis: dict[Cell, dict] | None = None) -> list[str]:
     """The plan's lines for a time limit: the cells a call would start within ``time_limit``
-    minutes if each took its estimate (:func:`~acil.reproduce.window.simulate`). A cell another
-    process runs now is left to it, and what reads it waits beyond this call."""
+    minutes if each took its estimate (:func:`~acil.reproduce.window.simulate`, estimated from
+    ``basis``, by default ``finished``). A cell another process runs now is left to it, and
+    what reads it waits beyond this call."""
     unfinished = [c for c in cells if c not in finished]
     busy = {c for c in unfinished if live_claim(out / c.folder) is not None}
     pending = [c for c in unfinished if c not in busy]
-    estimates = CallEstimates(protocol, out, finished)  # nothing learnt yet: the estimates
+    basis = finished if basis is None else basis
+    estimates = CallEstimates(protocol, out, basis)  # nothing learnt yet: the estimates
     minutes = {c: estimates.expected(c) for c in pending}
     started, deferred = simulate(pending, minutes, Cell.needs, set(finished), workers,
                                  time_limit)
@@ -605,18 +626,19 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
     lost = lost_surrogates(out, cells, finished)
     for cell in lost:
         finished.pop(cell)
-    lines = ([plan_table(protocol, cells, finished, workers)]
+    basis = estimate_basis(protocol, out, finished)
+    lines = ([plan_table(protocol, cells, finished, workers, basis)]
              + running_cells(protocol, cells, out, finished)
              + [f"runs again: {c.name}, finished but its {SURROGATE_FILE} is missing; "
                 "the new file must be the one recorded" for c in lost])
     if time_limit is not None:
-        lines += window_plan(protocol, cells, out, finished, workers, time_limit)
+        lines += window_plan(protocol, cells, out, finished, workers, time_limit, basis)
     log("\n".join(lines))
     statuses = {c: {"cell": c, "status": "skipped"} for c in finished}
     if dry_run:
         return [statuses.get(c, {"cell": c, "status": "planned"}) for c in cells]
     t_start = time.time()
-    remaining = {c: estimate_minutes(protocol, c, finished) for c in cells if c not in finished}
+    remaining = {c: estimate_minutes(protocol, c, basis) for c in cells if c not in finished}
 
     def on_done(status: dict) -> None:
         cell = status["cell"]
@@ -636,7 +658,7 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
             line += f"\n    {status.get('error')}"
         log(line)
 
-    estimates = CallEstimates(protocol, out, finished)
+    estimates = CallEstimates(protocol, out, basis)
 
     def deferral(cell: Cell) -> str | None:
         if time_limit is None:
