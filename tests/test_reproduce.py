@@ -400,6 +400,13 @@ def test_the_progress_of_a_running_cell_comes_from_its_checkpoint(tmp_path):
         "2,000 of 10,000 gradient steps"
     assert run_module.cell_progress(p, gail, tmp_path / gail.folder) == \
         "20,480 of 50,000 env steps"
+    # the plan counts only what the checkpoints have not done: 59 % of GAIL's estimate
+    full, part = (run_module.plan_table(p, [gail], {}, 1, out=where)
+                  for where in (None, tmp_path))
+    minutes = estimate_minutes(p, gail, {})
+    assert f"to run: {run_module.format_minutes(minutes)} of one core" in full
+    assert f"to run: {run_module.format_minutes(minutes * 29520 / 50000)} of one core" in part
+    assert run_module.format_minutes(minutes) != run_module.format_minutes(minutes * 0.59)
 
 
 def _exported_without(grid, tmp_path, cell_folder: str) -> Path:

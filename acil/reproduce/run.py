@@ -415,9 +415,11 @@ def estimate_basis(protocol: Protocol, out: Path, finished: dict[Cell, dict]) ->
 
 
 def plan_table(protocol: Protocol, cells: Sequence[Cell], finished: dict[Cell, dict],
-               workers: int, basis: dict[Cell, dict] | None = None) -> str:
+               workers: int, basis: dict[Cell, dict] | None = None,
+               out: Path | None = None) -> str:
     """The grid's plan, one line per stage and method: cells, finished, estimated cost
-    (estimated from ``basis``, :func:`estimate_basis`; by default ``finished``)."""
+    (estimated from ``basis``, :func:`estimate_basis`, by default ``finished``; with ``out``,
+    only the share of each budget its checkpoint there has not done, :func:`share_left`)."""
     basis = finished if basis is None else basis
     rows: dict[tuple[str, str], list[Cell]] = {}
     for cell in cells:
@@ -431,6 +433,9 @@ def plan_table(protocol: Protocol, cells: Sequence[Cell], finished: dict[Cell, d
     for (stage, what), group in rows.items():
         todo = [c for c in group if c not in finished]
         est = [estimate_minutes(protocol, c, basis) for c in todo]
+        if out is not None:
+            est = [None if e is None else e * share_left(protocol, c, out)
+                   for e, c in zip(est, todo)]
         known = sum(e for e in est if e is not None)
         unknown += sum(e is None for e in est)
         total += known
@@ -627,7 +632,7 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
     for cell in lost:
         finished.pop(cell)
     basis = estimate_basis(protocol, out, finished)
-    lines = ([plan_table(protocol, cells, finished, workers, basis)]
+    lines = ([plan_table(protocol, cells, finished, workers, basis, out)]
              + running_cells(protocol, cells, out, finished)
              + [f"runs again: {c.name}, finished but its {SURROGATE_FILE} is missing; "
                 "the new file must be the one recorded" for c in lost])
@@ -639,6 +644,8 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
         return [statuses.get(c, {"cell": c, "status": "planned"}) for c in cells]
     t_start = time.time()
     remaining = {c: estimate_minutes(protocol, c, basis) for c in cells if c not in finished}
+    remaining = {c: None if m is None else m * share_left(protocol, c, out)
+                 for c, m in remaining.items()}
 
     def on_done(status: dict) -> None:
         cell = status["cell"]
