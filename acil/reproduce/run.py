@@ -343,6 +343,14 @@ def share_left(protocol: Protocol, cell: Cell, out: Path) -> float:
     return max(0.0, 1.0 - done / budget)
 
 
+def minutes_left(protocol: Protocol, cell: Cell, finished: dict[Cell, dict],
+                 out: Path) -> float | None:
+    """:func:`estimate_minutes` times the share of the cell's budget its checkpoint in ``out``
+    has not done (:func:`share_left`); None when nothing is known."""
+    minutes = estimate_minutes(protocol, cell, finished)
+    return None if minutes is None else minutes * share_left(protocol, cell, out)
+
+
 class CallEstimates:
     """The expected remaining wall clock of cells during one call under a time limit: each cell's
     estimate (:func:`estimate_minutes`) times the share of its budget its checkpoint has not
@@ -432,10 +440,8 @@ def plan_table(protocol: Protocol, cells: Sequence[Cell], finished: dict[Cell, d
     total, unknown = 0.0, 0
     for (stage, what), group in rows.items():
         todo = [c for c in group if c not in finished]
-        est = [estimate_minutes(protocol, c, basis) for c in todo]
-        if out is not None:
-            est = [None if e is None else e * share_left(protocol, c, out)
-                   for e, c in zip(est, todo)]
+        est = [estimate_minutes(protocol, c, basis) if out is None
+               else minutes_left(protocol, c, basis, out) for c in todo]
         known = sum(e for e in est if e is not None)
         unknown += sum(e is None for e in est)
         total += known
@@ -643,9 +649,7 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
     if dry_run:
         return [statuses.get(c, {"cell": c, "status": "planned"}) for c in cells]
     t_start = time.time()
-    remaining = {c: estimate_minutes(protocol, c, basis) for c in cells if c not in finished}
-    remaining = {c: None if m is None else m * share_left(protocol, c, out)
-                 for c, m in remaining.items()}
+    remaining = {c: minutes_left(protocol, c, basis, out) for c in cells if c not in finished}
 
     def on_done(status: dict) -> None:
         cell = status["cell"]
