@@ -6,8 +6,7 @@ expert demos and the run's surrogates) and ``scripts/bc_seeds.py`` (more BC seed
 prints, per column, every score (``--metric d_dtw``: every d_DTW), their mean ± std
 (population std, ``ddof=0``) and count:
 
-    python -m acil.pooling docs/results/dtwil/hm_dtwil_medium_pop100_30k_s0_results.json \\
-        docs/results/dtwil/hm_dtwil_medium_pop100_30k_s0_bc12.json ...
+    python -m acil.pooling hm_s0_results.json hm_s0_bc_seeds.json ...
 
 Every file must come from one BC setting (``bc_seeds.py``'s ``--bc`` / ``--bc-ensemble``,
 recorded in its rows; none recorded means the defaults): pooling two settings is refused.

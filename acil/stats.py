@@ -3,8 +3,7 @@
 :func:`bootstrap_mean_difference` is the interval the tables print beside a difference of two
 methods' means; it uses :func:`scipy.stats.bootstrap` (percentile intervals, two independent
 samples resampled separately). The hierarchical bootstrap over DTWIL runs and BC seeds within
-them, used by the DTWIL table made under per-row settings (``docs/results/dtwil.md``), is
-:func:`acil.pooling.bootstrap_difference`.
+them (``scripts/bc_seeds.py`` results) is :func:`acil.pooling.bootstrap_difference`.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ BC on five 1000-step demos varies a lot between seeds, so the DTWIL table trains
 seeds per dataset (projected BC on the expert demos, DTWIL+BC on each run's surrogates):
 
     python scripts/bc_seeds.py --task HC+B --data acil/halfcheetah-expert-v0 \\
-        results/surrogates/hcb_medium_25k_s0.hdf5 --bc-seeds 0 1 2 --episodes 10 \\
+        results/table1/dtwil/HC-B/seed0/surrogate.hdf5 --bc-seeds 0 1 2 --episodes 10 \\
         --out hcb_bc_seeds.json
 """
 

@@ -12,7 +12,7 @@ the bound, the share of action entries at the bound, and the mean speed ``|(vx, 
   from ``--expert-episodes`` evaluation starts and from the demos' own starts.
 
     python scripts/maze_speed.py --data acil/maze2d-expert-v0 \\
-        results/surrogates/mb_quick_50k_s0.hdf5 --bc-seeds 0 --episodes 20 --projected-expert
+        results/table1/dtwil/M-B/seed0/surrogate.hdf5 --bc-seeds 0 --episodes 20 --projected-expert
     python scripts/maze_speed.py --runs runs/mb_quick_white_6k_s0 runs/mb_quick_6k_s0
 """
 

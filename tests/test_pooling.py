@@ -1,4 +1,4 @@
-"""acil.pooling and acil.dtwil_table: pooling the DTWIL table's columns from result JSONs."""
+"""acil.pooling: pooling BC scores per dataset and setting from result JSONs."""
 
 import json
 
@@ -99,82 +99,6 @@ def test_dtwil_bc_seeds_filters_only_the_dtwil_column(pool_scores, tmp_path):
     pooled = pool_scores.pool([a, b], dtwil_bc_seeds=[0, 1, 2])
     assert pooled["DTWIL+BC"] == [("runs/x", 0, 30.0)]
     assert pooled["projected BC"] == [("expert", 0, 12.0), ("expert", 3, 10.0)]
-
-
-@pytest.fixture(scope="module")
-def dtwil_table():
-    from acil import dtwil_table
-
-    return dtwil_table
-
-
-def test_dtwil_table_row_pools_scores_surrogates_and_d_dtw(dtwil_table, tmp_path):
-    def run(name, seed, projected, dtwil, surrogate):
-        return {"run": name, "seed": seed, "surrogate_score": surrogate,
-                "projected_bc_score": projected, "projected_bc_d_dtw": 10.0 + seed,
-                "dtwil_bc_score": dtwil, "dtwil_bc_d_dtw": 5.0 + seed}
-    _write(tmp_path / "a.json", {"expert_score": 3000.0, "runs": [
-        run("runs/x", 0, 100.0, 300.0, 900.0), run("runs/y", 1, 120.0, 500.0, 1100.0)]})
-    _write(tmp_path / "b.json", [
-        {"data": "runs/x/surrogate.hdf5", "bc_seed": 5, "score": 0.0, "d_dtw": 1.0}])
-    row = dtwil_table.table_row({"label": "H+B", "files": ["a.json", "b.json"],
-                                 "dtwil_bc_seeds": [0, 1, 2]}, root=tmp_path)
-    assert row["expert"] == "3000"
-    assert row["projected score"] == "110 ± 10"
-    assert row["dtwil score"] == "400 ± 100"  # BC seed 5 is left out
-    assert row["surrogate"] == "1000 ± 100"
-    assert row["difference score"].startswith("+290 [")
-    assert row["dtwil d_dtw"] == "6 ± 0" and row["difference d_dtw"].startswith("-5 [")
-    assert row["policies"] == "2 runs, 2 policies"
-    _write(tmp_path / "c.json", {"expert_score": 1.0, "runs": [run("runs/z", 0, 1.0, 1.0, 1.0)]})
-    with pytest.raises(DatasetError, match="disagree on the expert score"):
-        dtwil_table.table_row({"label": "H+B", "files": ["a.json", "c.json"]}, root=tmp_path)
-    assert "| H+B | 3000 |" in dtwil_table.markdown([row])
-
-
-def test_dtwil_table_per_run_pairs_surrogates_with_their_policies(dtwil_table, tmp_path):
-    runs = [{"run": f"runs/r{k}", "seed": k, "surrogate_score": float(s),
-             "projected_bc_score": 1.0, "dtwil_bc_score": float(b)}
-            for k, (s, b) in enumerate([(100, 10), (200, 25), (300, 30)])]
-    _write(tmp_path / "a.json", {"expert_score": 500.0, "runs": runs})
-    _write(tmp_path / "b.json", [{"data": "runs/r0/surrogate.hdf5", "bc_seed": 1, "score": 20.0}])
-    rows, r = dtwil_table.per_run({"label": "H+M", "files": ["a.json", "b.json"]}, root=tmp_path)
-    assert rows == [("runs/r0", 100.0, 15.0), ("runs/r1", 200.0, 25.0), ("runs/r2", 300.0, 30.0)]
-    assert r == pytest.approx(np.corrcoef([100, 200, 300], [15, 25, 30])[0, 1])
-
-
-def test_dtwil_table_row_of_another_bc_setting_reads_info_and_surrogate_files(dtwil_table,
-                                                                              tmp_path):
-    import acgym.datasets as d
-
-    maze = d.load("acil/maze2d-expert-v0")
-    (tmp_path / "results").mkdir()
-    d.save_hdf5(maze.trajectories[:4], tmp_path / "results" / "s0.hdf5", maze.metadata)
-    rets = np.array([t.rews.sum() for t in maze.trajectories[:4]])
-    _write(tmp_path / "info.json", {"expert_score": 1.0, "runs": [
-        {"run": "runs/old", "seed": 0, "surrogate_score": 0.5, "projected_bc_score": 0.1,
-         "dtwil_bc_score": 0.2}]})
-    _write(tmp_path / "noisy.json", [
-        {"data": "results/s0.hdf5", "bc_seed": 0, "score": 0.8, "d_dtw": 3.0,
-         "bc": {"obs_noise": 0.1}},
-        {"data": "acil/maze2d-expert-v0", "bc_seed": 0, "score": 0.6, "d_dtw": 4.0,
-         "bc": {"obs_noise": 0.1}}])
-    task = {"label": "M+B", "files": ["noisy.json"], "info_from": ["info.json"]}
-    row = dtwil_table.table_row(task, root=tmp_path)
-    assert row["expert"] == "1.00" and row["dtwil score"] == "0.80 ± 0.00"
-    assert row["surrogate"] == f"{np.mean(rets > 0):.2f} ± 0.00"
-    assert dtwil_table.per_run(task, root=tmp_path)[0] == [
-        ("results/s0.hdf5", float(np.mean(rets > 0)), 0.8)]
-    with pytest.raises(DatasetError, match="BC setting"):  # info files are not pooled
-        dtwil_table.table_row({"label": "M+B", "files": ["noisy.json", "info.json"]},
-                              root=tmp_path)
-    _write(tmp_path / "lost.json", [{"data": "results/gone.hdf5", "bc_seed": 0, "score": 0.8,
-                                     "d_dtw": 1.0},
-                                    {"data": "acil/maze2d-expert-v0", "bc_seed": 0,
-                                     "score": 0.6, "d_dtw": 1.0}])
-    with pytest.raises(DatasetError, match="no dtwil_results.py file or surrogate file"):
-        dtwil_table.table_row({"label": "M+B", "files": ["lost.json"],
-                               "info_from": ["info.json"]}, root=tmp_path)
 
 
 def test_projected_setting_from_compares_across_settings(pool_scores, tmp_path, monkeypatch,
