@@ -38,6 +38,7 @@ from acil.reproduce.cells import (
     provenance,
     record_code_version,
 )
+from acil.reproduce.machines import for_this_machine
 from acil.reproduce.surrogates import accept_regenerated, lost_surrogates
 from acil.reproduce.window import SpeedRecord, simulate
 
@@ -637,8 +638,8 @@ def reproduce(protocol: Protocol | str, out: str | os.PathLike, only: list[str] 
     lost = lost_surrogates(out, cells, finished)
     for cell in lost:
         finished.pop(cell)
-    basis = estimate_basis(protocol, out, finished)
-    lines = ([plan_table(protocol, cells, finished, workers, basis, out)]
+    basis, speed = for_this_machine(estimate_basis(protocol, out, finished))
+    lines = ([plan_table(protocol, cells, finished, workers, basis, out), speed.summary()]
              + running_cells(protocol, cells, out, finished)
              + [f"runs again: {c.name}, finished but its {SURROGATE_FILE} is missing; "
                 "the new file must be the one recorded" for c in lost])
