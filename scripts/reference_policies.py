@@ -29,6 +29,7 @@ from acgym.errors import ACILError
 from acgym.io_utils import atomic_path
 from acil.compare.data import expert_source
 from acil.protocol import load_protocol
+from acil.test_starts import add_test_start_arguments, first_seed
 from baselines.evaluation import evaluate_policy
 
 
@@ -65,13 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--task", nargs="+", required=True, help="task labels or ids (W+B ...)")
     parser.add_argument("--policy", nargs="+", default=["zero", "random"],
                         choices=["zero", "random"])
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--protocol", default="table1",
-                        help="protocol whose test starts are used (name or path)")
-    parser.add_argument("--seed", type=int, default=None,
-                        help="reset seed of the first episode (default: the protocol's "
-                             "test_seed of the task)")
-    parser.add_argument("--out", help="write the rows as JSON here")
+    add_test_start_arguments(parser)
     args = parser.parse_args(argv)
     try:
         specs = [acgym.get_task(t) for t in args.task]
@@ -88,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|")
     for spec in specs:
         demos = expert_source(spec.label)
-        seed = protocol.evaluation(spec.label).test_seed if args.seed is None else args.seed
+        seed = first_seed(args, protocol, spec.label)
         for name in args.policy:
             env = gym.make(spec.id)
             try:

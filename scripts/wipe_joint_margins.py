@@ -33,6 +33,7 @@ import acgym
 from acgym.errors import ACILError
 from acgym.io_utils import atomic_path
 from acil.protocol import load_protocol
+from acil.test_starts import add_test_start_arguments, first_seed
 
 #: robosuite's ``Robot.check_q_limits`` tolerance (rad).
 TOLERANCE = 0.1
@@ -99,13 +100,7 @@ def main(argv: list[str] | None = None) -> int:
                              "episodes are checked against")
     parser.add_argument("--policy", nargs="*", default=[], help="saved policies (.zip)")
     parser.add_argument("--method", default="bc", help="the learner that saved --policy")
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--protocol", default="table1",
-                        help="protocol whose test starts are used (name or path)")
-    parser.add_argument("--seed", type=int, default=None,
-                        help="reset seed of the first episode (default: the protocol's "
-                             "test_seed of the task)")
-    parser.add_argument("--out", help="write the rows as JSON here")
+    add_test_start_arguments(parser)
     args = parser.parse_args(argv)
     try:
         spec = acgym.get_task(args.task)
@@ -127,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.registry import get_learner
 
     torch.set_num_threads(1)
-    seed = protocol.evaluation(spec.label).test_seed if args.seed is None else args.seed
+    seed = first_seed(args, protocol, spec.label)
     env = gym.make(spec.id)
     env.reset(seed=seed)
     limits = joint_ranges(env)
