@@ -28,8 +28,8 @@ import acgym
 from acgym.errors import ACILError
 from acgym.io_utils import atomic_path
 from acil.compare.data import expert_source
+from acil.episode_starts import add_test_start_arguments, first_seed
 from acil.protocol import load_protocol
-from acil.test_starts import add_test_start_arguments, first_seed
 from baselines.evaluation import evaluate_policy
 
 

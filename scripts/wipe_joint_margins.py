@@ -32,8 +32,8 @@ import numpy as np
 import acgym
 from acgym.errors import ACILError
 from acgym.io_utils import atomic_path
+from acil.episode_starts import add_test_start_arguments, first_seed
 from acil.protocol import load_protocol
-from acil.test_starts import add_test_start_arguments, first_seed
 
 #: robosuite's ``Robot.check_q_limits`` tolerance (rad).
 TOLERANCE = 0.1

@@ -1,11 +1,11 @@
-"""acil.test_starts: the options and the first reset seed of diagnostics' episodes."""
+"""acil.episode_starts: the options and the first reset seed of diagnostics' episodes."""
 
 import argparse
 
 import pytest
 
+from acil.episode_starts import add_test_start_arguments, first_seed
 from acil.protocol import load_protocol
-from acil.test_starts import add_test_start_arguments, first_seed
 
 
 def _parse(argv):
