@@ -7,10 +7,11 @@ A Wipe episode ends when any arm joint is within robosuite's tolerance (0.1 rad)
   smallest margin to a limit and the share of states within the tolerance;
 * for each ``--policy`` (a learner's saved policy, loaded by ``--method``'s learner): the
   episodes on the constrained env from ``--seed`` on (the protocol's test starts by default,
-  as a ``table1`` cell's report), each with its length, how it ended, its smallest margin per
-  joint, the joint nearest its limit when it ended, and per joint the step from which it stayed
-  outside the range of the first ``--data`` dataset to the end (the states the policy was
-  trained on, when that is what is passed first).
+  run by :func:`baselines.evaluation.evaluate_policy` as a ``table1`` cell's report is), each
+  with its length, how it ended, its smallest margin per joint, the joint nearest its limit
+  when it ended, and per joint the step from which it stayed outside the range of the first
+  ``--data`` dataset to the end (the states the policy was trained on, when that is what is
+  passed first).
 
 The joint angles are the first seven observation entries (``robot0_joint_pos``); the limits are
 the model's ``jnt_range``. Nothing is chosen from these episodes.
@@ -77,21 +78,6 @@ def first_outside(q: np.ndarray, low: np.ndarray, high: np.ndarray) -> list[int 
     return steps
 
 
-def rollout(policy, env, seed: int) -> tuple[np.ndarray, str]:
-    """One deterministic episode from ``reset(seed=seed)``: its states ``(T + 1, obs_dim)`` and
-    how it ended (:func:`baselines.evaluation.episode_end`)."""
-    from baselines.evaluation import episode_end
-
-    obs, _ = env.reset(seed=seed)
-    states = [obs]
-    while True:
-        action, _ = policy.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        states.append(obs)
-        if terminated or truncated:
-            return np.asarray(states), episode_end(terminated, truncated, info)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", required=True, help="a Wipe task label or id (W+B, W+L2)")
@@ -119,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     import acgym.datasets as datasets
+    from baselines.evaluation import evaluate_policy
     from baselines.registry import get_learner
 
     torch.set_num_threads(1)
@@ -140,10 +127,9 @@ def main(argv: list[str] | None = None) -> int:
         low, high = (np.asarray(out["data"][0][k]) for k in ("q_min", "q_max"))
     for path in args.policy:
         policy = get_learner(args.method).cls.load_policy(path, device="cpu")
-        episodes, states = [], []
-        for k in range(args.episodes):
-            traj, end = rollout(policy, env, seed + k)
-            states.append(traj)
+        result = evaluate_policy(policy, env, n_episodes=args.episodes, seed=seed)
+        episodes = []
+        for k, (traj, end) in enumerate(zip(result.rollouts, result.ends)):
             m = margins(traj[:, JOINTS], limits)
             leaves = first_outside(traj[:, JOINTS], low, high)
             nearest = int(m[-1].argmin())
@@ -156,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {path} episode {k}: {episode['length']} steps, {end}; nearest joint at "
                   f"the end {nearest} ({episode['margin_at_end']} rad), outside the data's "
                   f"range from step {leaves[nearest]} on", flush=True)
-        row = dataset_row(path, states, limits)
+        row = dataset_row(path, result.rollouts, limits)
         row["rollouts"] = episodes
         out["policies"].append(row)
         print(f"policy {path}: smallest margin per joint {row['min_margin']}", flush=True)
