@@ -46,14 +46,18 @@ def standard_error(final: dict, success_scored: bool) -> float:
     return float(final["return_std"]) / math.sqrt(n)
 
 
-def seed_pairs(stored: dict, seeds: list[int], include_bc: bool) -> list[dict]:
-    """One row per (task, method, data) and pair of ``seeds`` that both finished."""
+def learner_cells(stored: dict, seeds: list[int], include_bc: bool) -> dict:
+    """The finished learner cells of ``seeds`` (BC's only with ``include_bc``)."""
+    return {cell: result for cell, result in stored.items()
+            if cell.kind == "learner" and cell.seed in seeds
+            and (include_bc or cell.method != "bc")}
+
+
+def seed_pairs(cells: dict) -> list[dict]:
+    """One row per (task, method, data) and pair of seeds that both finished in ``cells``."""
     by_key: dict[tuple, dict[int, dict]] = {}
-    for cell, result in stored.items():
-        if cell.kind != "learner" or (cell.method == "bc" and not include_bc):
-            continue
-        if cell.seed in seeds:
-            by_key.setdefault((cell.task, cell.method, cell.data), {})[cell.seed] = result
+    for cell, result in cells.items():
+        by_key.setdefault((cell.task, cell.method, cell.data), {})[cell.seed] = result
     rows = []
     for (task, method, data), runs in sorted(by_key.items()):
         success = task.startswith("M+")
@@ -113,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     _, stored = collect(protocol, args.results)
-    pairs = seed_pairs(stored, args.seeds, args.include_bc)
+    cells = learner_cells(stored, args.seeds, args.include_bc)
+    pairs = seed_pairs(cells)
     if not pairs:
         print(f"no learner cell of seeds {args.seeds} has finished at every seed of a pair")
         return 1
@@ -130,11 +135,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{p['seed_b']}: {p['score_a']:9.2f} vs {p['score_b']:9.2f}  z = {p['z']:.0f}")
 
     positions = []
-    for cell, result in sorted(stored.items(), key=lambda kv: kv[0].folder):
-        if cell.kind != "learner" or cell.seed not in args.seeds:
-            continue
-        if cell.method == "bc" and not args.include_bc:
-            continue
+    for cell, result in sorted(cells.items(), key=lambda kv: kv[0].folder):
         pos = checkpoint_position(Path(args.results) / cell.folder, int(result["best_step"]))
         if pos is not None:
             positions.append({"task": cell.task, "method": cell.method, "data": cell.data,
