@@ -142,8 +142,9 @@ def render(protocol: Protocol, out: str | os.PathLike, figures: dict[str, str] |
     done = len(stored)
     missing = [c for c in cells if c not in stored]
     lines += [f"**Cells: {done} of {len(cells)} finished, {len(missing)} missing.** "
-              "A number is mean ± std over the seeds finished (their count in parentheses when "
-              "not 3); the paper's numbers (mean ± std over 3 seeds) beside.", ""]
+              "A number is mean ± std over the seeds finished (the population std, dividing by "
+              "the number of seeds; their count in parentheses when not 3); the paper's numbers "
+              "(mean ± std over 3 seeds) beside.", ""]
 
     # --- Table 1: every method on the original data, DTWIL+BC
     rows = [m for m in protocol.methods if "original" in protocol.data]
